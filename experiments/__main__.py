@@ -1,0 +1,64 @@
+"""Command line: ``python -m experiments run SWEEP [options]`` and ``python -m experiments list``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from experiments.controllers import CONTROLLERS
+from experiments.presets import PRESETS
+from experiments.sweeps import SWEEPS, expand
+
+
+def csv_list(text):
+    return [t for t in text.split(",") if t] if text else None
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m experiments",
+                                     description="Regenerate the paper's results with x8jax.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run a sweep and write summary.json and summary.md")
+    run.add_argument("sweep", help=f"one of {', '.join(sorted(SWEEPS))}")
+    run.add_argument("--out", default=None, help="output directory (default results/SWEEP)")
+    run.add_argument("--preset", default="quick", help=f"one of {', '.join(PRESETS)}")
+    run.add_argument("--seeds", type=int, default=None,
+                     help="seeds trained together per run (default: the preset's)")
+    run.add_argument("--algos", default=None, help=f"comma list of {', '.join(CONTROLLERS)}")
+    run.add_argument("--variants", default=None, help="comma list, e.g. base,caps,avp")
+    run.add_argument("--dry-run", action="store_true", help="list the runs and stop")
+    lst = sub.add_parser("list", help="list sweeps, presets and the runs they expand to")
+    lst.add_argument("sweep", nargs="?", default=None)
+    args = parser.parse_args(argv)
+
+    try:
+        if args.command == "list":
+            for name in ([args.sweep] if args.sweep else sorted(SWEEPS)):
+                runs = expand(name)
+                print(f"{name}: {len(runs)} run(s)")
+                for r in runs:
+                    print(f"  {r.controller}/{r.variant} trained on {r.train_scenario}: "
+                          f"{len(r.evaluations)} evaluation(s)")
+            print("presets:", ", ".join(f"{k} ({v['description']})" for k, v in PRESETS.items()))
+            return 0
+        if args.preset not in PRESETS:
+            raise ValueError(f"unknown preset {args.preset!r}; choose one of {sorted(PRESETS)}")
+        seeds = PRESETS[args.preset]["seeds"] if args.seeds is None else args.seeds
+        algos, variants = csv_list(args.algos), csv_list(args.variants)
+        runs = expand(args.sweep, algos, variants)
+        if args.dry_run:
+            for r in runs:
+                print(f"{r.controller}/{r.variant} trained on {r.train_scenario}: "
+                      + ", ".join(f"{e.scenario}/{e.level}/{e.refs}" for e in r.evaluations))
+            return 0
+        from experiments.runner import run_sweep  # imports JAX work only when running
+        run_sweep(args.sweep, args.out or f"results/{args.sweep}", args.preset, seeds, algos,
+                  variants)
+        return 0
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

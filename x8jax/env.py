@@ -1,0 +1,207 @@
+"""AttitudeEnv: the paper's attitude-control task on the X8, gymnax-style and pure.
+
+``obs, state = env.reset(key, params)`` and
+``obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)``.
+`step` resets automatically when an episode ends and keeps the last observation of the finished
+episode in ``info["final_obs"]`` so learners can bootstrap truncated episodes; `step_env` is the
+same step without the reset (the evaluation uses it).
+
+Observation (14 values, not normalised): phi, theta [rad]; airspeed [km/h]; p, q, r [rad/s];
+phi_ref - phi, theta_ref - theta [rad]; alpha, beta [rad]; last aileron and elevator command;
+integrals of the two errors [rad s].
+
+Step order (as the paper's environment): 1 gust trigger on the current step index; 2 the action
+and the airspeed PI's throttle; 3 one simulator frame; 4 surface positions; 5 errors and their
+integrals; 6 observation; 7 reward; 8 truncation. No termination: episodes end by truncation, at
+``max_steps`` or when the state leaves its bounds (NaN, a body rate beyond ``max_rate``, airspeed
+beyond ``max_airspeed_kmh``).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from x8jax import simulator
+from x8jax.params import DEG, X8Params
+from x8jax.wind import (LEVEL_EXCEEDANCE_ROW, LEVEL_TURBULENCE_W20, GustProfile, WindConfig,
+                        steady_wind_heading)
+
+OBS_SIZE = 14
+ACTION_SIZE = 2
+KMH = 3.6  # km/h per m/s
+OBS_NAMES = ("phi", "theta", "airspeed_kmh", "p", "q", "r", "err_phi", "err_theta", "alpha",
+             "beta", "last_aileron", "last_elevator", "int_err_phi", "int_err_theta")
+
+
+@struct.dataclass
+class WindDistribution:
+    """How an episode's wind is drawn at reset. Zero directions mean "random" (cube rule)."""
+
+    steady_speed: jnp.ndarray = struct.field(default_factory=lambda: jnp.zeros(2))  # U(lo, hi)
+    steady_direction: jnp.ndarray = struct.field(default_factory=lambda: jnp.zeros(3))
+    gust_peak: jnp.ndarray = struct.field(default_factory=lambda: jnp.zeros(2))  # U(lo, hi)
+    gust_direction: jnp.ndarray = struct.field(default_factory=lambda: jnp.zeros(3))
+    gust_steps: jnp.ndarray = struct.field(default_factory=lambda: jnp.array([500, 1500]))
+    gust_profile: GustProfile = GustProfile()
+    # Probabilities of the turbulence levels off, light, moderate, severe.
+    turbulence_levels: jnp.ndarray = struct.field(
+        default_factory=lambda: jnp.array([1.0, 0.0, 0.0, 0.0]))
+
+
+@struct.dataclass
+class EnvParams:
+    x8: X8Params = X8Params()
+    wind: WindDistribution = WindDistribution()
+    dt: float = 0.01
+    max_steps: int = 2000
+    # Targets (phi_ref, theta_ref) ~ U(target_low, target_high) per episode [rad].
+    target_low: jnp.ndarray = struct.field(
+        default_factory=lambda: jnp.array([-60.0, -30.0]) * DEG)
+    target_high: jnp.ndarray = struct.field(
+        default_factory=lambda: jnp.array([60.0, 30.0]) * DEG)
+    # Reward clips (c_phi, c_theta, c_delta); c_delta = 0 is the base reward, > 0 adds AVP.
+    reward_clips: jnp.ndarray = struct.field(default_factory=lambda: jnp.array([0.5, 0.5, 0.0]))
+    # Airspeed PI loop (km/h) driving the throttle.
+    airspeed_ref_kmh: float = 60.0
+    airspeed_kp: float = 0.5
+    airspeed_ki: float = 0.1
+    trim_throttle: float = 0.129514
+    # Initial condition.
+    initial_altitude: float = 600.0
+    initial_airspeed: float = 16.97
+    # Bounds.
+    max_rate: float = 35.0
+    max_airspeed_kmh: float = 400.0
+    # Static switches: the integrator, and whether turbulence and gusts are simulated at all.
+    integrator: str = struct.field(pytree_node=False, default="jsbsim")
+    turbulence: bool = struct.field(pytree_node=False, default=False)
+    gusts: bool = struct.field(pytree_node=False, default=False)
+
+
+@struct.dataclass
+class EnvState:
+    sim: simulator.SimState
+    wind_config: WindConfig
+    target: jnp.ndarray  # (2,) phi_ref, theta_ref [rad]
+    time_step: jnp.ndarray  # int, steps taken in this episode
+    last_action: jnp.ndarray  # (2,)
+    errors: jnp.ndarray  # (2,) reference minus attitude [rad]
+    error_integral: jnp.ndarray  # (2,) [rad s]
+    airspeed_integral: jnp.ndarray  # airspeed PI integral [km/h s]
+
+
+def random_direction(key, dtype):
+    """A unit vector from a point drawn uniformly in the cube [-1, 1]^3."""
+    v = jax.random.uniform(key, (3,), dtype, -1.0, 1.0)
+    n = jnp.linalg.norm(v)
+    return jnp.where(n > 1e-6, v / jnp.maximum(n, 1e-6), jnp.array([1.0, 0.0, 0.0], dtype))
+
+
+def chosen_direction(key, direction, dtype):
+    """``direction`` normalised, or a random one where it is zero."""
+    direction = jnp.asarray(direction, dtype)
+    n = jnp.linalg.norm(direction)
+    return jnp.where(n > 0, direction / jnp.where(n > 0, n, 1.0), random_direction(key, dtype))
+
+
+def sample_wind(key, dist: WindDistribution, dtype) -> WindConfig:
+    k_speed, k_dir, k_peak, k_gdir, k_level = jax.random.split(key, 5)
+    steady_speed = jax.random.uniform(k_speed, (), dtype, dist.steady_speed[0],
+                                      dist.steady_speed[1])
+    steady = steady_speed * chosen_direction(k_dir, dist.steady_direction, dtype)
+    peak = jax.random.uniform(k_peak, (), dtype, dist.gust_peak[0], dist.gust_peak[1])
+    gust = peak * chosen_direction(k_gdir, dist.gust_direction, dtype)
+    level = jax.random.choice(k_level, 4, p=dist.turbulence_levels)
+    return WindConfig(steady_ned=steady, gust_ned=gust,
+                      turbulence_w20=jnp.asarray(LEVEL_TURBULENCE_W20, dtype)[level],
+                      turbulence_row=jnp.asarray(LEVEL_EXCEEDANCE_ROW)[level],
+                      turbulence_heading=steady_wind_heading(steady))
+
+
+class AttitudeEnv:
+    """Track a constant (phi, theta) target with aileron and elevator; throttle holds 60 km/h."""
+
+    obs_size = OBS_SIZE
+    action_size = ACTION_SIZE
+
+    @property
+    def default_params(self) -> EnvParams:
+        return EnvParams()
+
+    def dtype(self):
+        return jnp.zeros(()).dtype  # float32, or float64 under jax_enable_x64
+
+    def reset(self, key, params: EnvParams):
+        dtype = self.dtype()
+        k_target, k_wind = jax.random.split(key)
+        target = jax.random.uniform(k_target, (2,), dtype, params.target_low, params.target_high)
+        config = sample_wind(k_wind, params.wind, dtype)
+        body = simulator.initial_body(params.initial_altitude, params.initial_airspeed, dtype)
+        sim = simulator.initialize(params.x8, body, config)
+        zero2 = jnp.zeros((2,), dtype)
+        attitude = simulator.attitude(sim)[:2]
+        state = EnvState(sim=sim, wind_config=config, target=target,
+                         time_step=jnp.asarray(0, jnp.int32), last_action=zero2,
+                         errors=-attitude,  # the first observation's errors are relative to 0
+                         error_integral=zero2, airspeed_integral=jnp.zeros((), dtype))
+        return self.observe(state), state
+
+    def observe(self, state: EnvState) -> jnp.ndarray:
+        sim = state.sim
+        return jnp.concatenate([
+            simulator.attitude(sim)[:2], (sim.air.airspeed * KMH)[None], sim.body.rates,
+            state.errors, jnp.stack([sim.air.alpha, sim.air.beta]), state.last_action,
+            state.error_integral])
+
+    def reward(self, state: EnvState, action, params: EnvParams):
+        c_phi, c_theta, c_delta = (params.reward_clips[i] for i in range(3))
+        r_phi = jnp.clip(jnp.abs(state.errors[0]) / 3.3, 0.0, c_phi)
+        r_theta = jnp.clip(jnp.abs(state.errors[1]) / 2.25, 0.0, c_theta)
+        r_delta = jnp.clip(jnp.mean(jnp.abs(action - state.last_action)) / 2.0, 0.0, c_delta)
+        reward = -(r_phi + r_theta + r_delta)
+        return jnp.where(jnp.isfinite(reward), reward, -(c_phi + c_theta + c_delta))
+
+    def out_of_bounds(self, state: EnvState, params: EnvParams):
+        sim = state.sim
+        values = jnp.concatenate([sim.body.position, sim.body.velocity, sim.body.quaternion,
+                                  sim.body.rates])
+        return (~jnp.all(jnp.isfinite(values)) | jnp.any(jnp.abs(sim.body.rates) > params.max_rate)
+                | (sim.air.airspeed * KMH > params.max_airspeed_kmh))
+
+    def step_env(self, key, state: EnvState, action, params: EnvParams):
+        """One step without auto-reset: (obs, state, reward, terminated, truncated, info)."""
+        action = jnp.clip(jnp.asarray(action, state.last_action.dtype), -1.0, 1.0)
+        gust_start = jnp.any(state.time_step == params.wind.gust_steps)
+        speed_error = params.airspeed_ref_kmh - state.sim.air.airspeed * KMH
+        airspeed_integral = state.airspeed_integral + speed_error * params.dt
+        throttle = jnp.clip(params.trim_throttle + params.airspeed_kp * speed_error
+                            + params.airspeed_ki * airspeed_integral, 0.0, 1.0)
+        normals = (jax.random.normal(key, (4,), action.dtype) if params.turbulence
+                   else jnp.zeros((4,), action.dtype))
+        sim = simulator.step(params.x8, state.sim, action, throttle, state.wind_config, normals,
+                             gust_start, params.dt, params.integrator, params.turbulence,
+                             params.gusts, params.wind.gust_profile)
+        errors = state.target - simulator.attitude(sim)[:2]
+        new_state = state.replace(sim=sim, time_step=state.time_step + 1, errors=errors,
+                                  error_integral=state.error_integral + errors * params.dt,
+                                  airspeed_integral=airspeed_integral)
+        reward = self.reward(new_state, action, params)
+        new_state = new_state.replace(last_action=action)
+        out_of_bounds = self.out_of_bounds(new_state, params)
+        truncated = (new_state.time_step >= params.max_steps) | out_of_bounds
+        info = {"surfaces": sim.actuators.surfaces, "out_of_bounds": out_of_bounds}
+        return self.observe(new_state), new_state, reward, jnp.asarray(False), truncated, info
+
+    def step(self, key, state: EnvState, action, params: EnvParams):
+        """One step; a finished episode is replaced by a fresh one (``info["final_obs"]``)."""
+        key_step, key_reset = jax.random.split(key)
+        obs, next_state, reward, terminated, truncated, info = self.step_env(
+            key_step, state, action, params)
+        reset_obs, reset_state = self.reset(key_reset, params)
+        done = terminated | truncated
+        next_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, next_state)
+        info = {**info, "final_obs": obs}
+        return jnp.where(done, reset_obs, obs), next_state, reward, terminated, truncated, info
+

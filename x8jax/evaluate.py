@@ -1,0 +1,134 @@
+"""The paper's evaluation protocol.
+
+Per (controller, reference set, wind setting): 25 episodes of 2000 steps, episode k flying
+target k, all episodes in one vmapped scan (and all trained seeds in one more vmap). Errors are
+taken after each step. Avg RMSE = (roll RMSE + pitch RMSE) / 2 over all steps flown; actuation
+fluctuation = mean |delta_t - delta_{t-1}| of the surface positions per episode, averaged over
+episodes and over the two surfaces. An episode that leaves its bounds stops there: its steps up to
+then count, and it is counted in ``n_out_of_bounds`` (the paper reran such episodes; we report
+them).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from x8jax.env import AttitudeEnv, EnvParams
+from x8jax.policies import Policy
+from x8jax.scenarios import fixed_target
+from x8jax.targets import targets_rad
+
+
+@struct.dataclass
+class Trajectory:
+    """Per-step records of a batch of episodes, shapes (episodes, steps, ...)."""
+
+    attitude: jnp.ndarray  # (.., 2) phi, theta [rad]
+    target: jnp.ndarray  # (.., 2)
+    surfaces: jnp.ndarray  # (.., 2) aileron, elevator positions [rad]
+    action: jnp.ndarray  # (.., 2)
+    alive: jnp.ndarray  # (..,) True while the episode is still in bounds
+    out_of_bounds: jnp.ndarray  # (..,) True on the step it left them
+
+
+def rollout(policy: Policy, policy_params, env_params: EnvParams, key, num_steps: int,
+            env: AttitudeEnv = AttitudeEnv()) -> Trajectory:
+    """One episode of ``num_steps`` steps (no auto-reset); steps after an exit are masked."""
+    key_reset, key_policy, key_steps = jax.random.split(key, 3)
+    obs, state = env.reset(key_reset, env_params)
+    policy_state = policy.init(key_policy)
+
+    def one_step(carry, step_key):
+        obs, state, policy_state, alive = carry
+        k_act, k_env = jax.random.split(step_key)
+        action, policy_state = policy.act(policy_params, policy_state, obs, k_act)
+        obs, state, _, _, truncated, info = env.step_env(k_env, state, action, env_params)
+        record = Trajectory(attitude=obs[:2], target=state.target, surfaces=info["surfaces"],
+                            action=action, alive=alive, out_of_bounds=info["out_of_bounds"] & alive)
+        return (obs, state, policy_state, alive & ~info["out_of_bounds"]), record
+
+    carry = (obs, state, policy_state, jnp.asarray(True))
+    _, traj = jax.lax.scan(one_step, carry, jax.random.split(key_steps, num_steps))
+    return traj
+
+
+def rollout_targets(policy: Policy, policy_params, env_params: EnvParams, targets, key,
+                    num_steps: int) -> Trajectory:
+    """Episodes flying each of ``targets`` (n, 2) [rad], vmapped: shapes (n, steps, ...)."""
+    def one(target, k):
+        return rollout(policy, policy_params, fixed_target(env_params, target), k, num_steps)
+    keys = jax.random.split(key, targets.shape[0])
+    return jax.vmap(one)(jnp.asarray(targets, env_params.target_low.dtype), keys)
+
+
+def episode_metrics(traj: Trajectory, initial_surfaces=None):
+    """Squared-error sums, step counts and fluctuations per episode of an (n, steps) batch."""
+    mask = traj.alive & ~traj.out_of_bounds
+    err = jnp.where(mask[..., None], traj.target - traj.attitude, 0.0)
+    surfaces = traj.surfaces
+    if initial_surfaces is None:
+        initial_surfaces = jnp.zeros_like(surfaces[:, :1])
+    previous = jnp.concatenate([initial_surfaces, surfaces[:, :-1]], axis=1)
+    change = jnp.where(mask[..., None], jnp.abs(surfaces - previous), 0.0)
+    steps = jnp.maximum(mask.sum(axis=1), 1)
+    return {
+        "sq_err": (err**2).sum(axis=1),  # (n, 2)
+        "steps": mask.sum(axis=1),  # (n,)
+        "fluct": change.sum(axis=1) / steps[:, None],  # (n, 2)
+        "out_of_bounds": traj.out_of_bounds.any(axis=1),  # (n,)
+    }
+
+
+def summarize_episodes(m) -> dict:
+    """Protocol metrics of one controller on one reference set from `episode_metrics` output."""
+    total_steps = jnp.maximum(m["steps"].sum(), 1)
+    roll_rmse, pitch_rmse = jnp.sqrt(m["sq_err"].sum(axis=0) / total_steps)
+    return {"rmse": (roll_rmse + pitch_rmse) / 2, "roll_rmse": roll_rmse,
+            "pitch_rmse": pitch_rmse, "fluct": m["fluct"].mean(),
+            "n_out_of_bounds": m["out_of_bounds"].sum()}
+
+
+@functools.lru_cache(maxsize=None)
+def make_evaluate(policy: Policy, num_steps: int = 2000):
+    """A jitted ``evaluate(policy_params_batch, env_params, targets, key) -> per-seed metrics``.
+
+    ``policy_params_batch`` has a leading seed axis; every seed flies every target with the same
+    episode keys (so wind draws are common across seeds and controllers). Cached per policy, so
+    new settings of the same shape reuse the compiled program.
+    """
+    def per_seed(policy_params, env_params, targets, key):
+        traj = rollout_targets(policy, policy_params, env_params, targets, key, num_steps)
+        return summarize_episodes(episode_metrics(traj))
+
+    return jax.jit(jax.vmap(per_seed, in_axes=(0, None, None, None)))
+
+
+def seed_statistics(per_seed: dict) -> dict:
+    """Mean over seeds and the standard error of the mean (ddof 1; None for a single seed)."""
+    out = {}
+    n = int(np.asarray(per_seed["rmse"]).shape[0])
+    for name, values in per_seed.items():
+        values = np.asarray(values, dtype=np.float64)
+        if name == "n_out_of_bounds":
+            out[name] = int(values.sum())
+            continue
+        out[name] = float(values.mean())
+        if name in ("rmse", "fluct"):
+            out[f"{name}_sem"] = (float(values.std(ddof=1) / math.sqrt(n)) if n > 1 else None)
+    out["n_seeds"] = n
+    return out
+
+
+def evaluate_policy(policy: Policy, policy_params_batch, env_params: EnvParams, refs: str,
+                    key=None, num_steps: int = 2000) -> dict:
+    """Protocol metrics (mean and SEM across seeds) on one of the paper's reference sets."""
+    key = jax.random.PRNGKey(0) if key is None else key
+    per_seed = make_evaluate(policy, num_steps)(
+        policy_params_batch, env_params, jnp.asarray(targets_rad(refs)), key)
+    return seed_statistics(jax.device_get(per_seed))

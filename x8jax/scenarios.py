@@ -1,0 +1,106 @@
+"""`make_params`: the paper's wind and training settings as EnvParams values.
+
+Scenarios (``level`` is one of off, light, moderate, severe):
+
+* ``nominal`` -- no wind.
+* ``wind`` -- constant wind of the level's speed (7 / 15 / 23 m/s), random direction.
+* ``turbulence`` -- a light (7 m/s) constant wind plus Milspec turbulence at the level, as the
+  paper's Figure 4.
+* ``gusts`` -- 1-cos gusts of the level's peak at steps 500 and 1500, no other wind (Figure 5).
+* ``turbulence_mix`` -- training mix: turbulence level drawn uniformly per reset, constant wind
+  U(0, 23) m/s, nominal targets (|phi| <= 45, |theta| <= 25 deg).
+* ``gusts_mix`` -- training mix: gust peak U(0, 23) m/s per reset, nominal targets.
+
+Directions are drawn per episode with the cube rule unless given. Any EnvParams or
+WindDistribution field can be overridden by keyword, e.g.
+``make_params("gusts", "severe", gust_direction=(0, 1, 0), gust_steps=(300, 1200))``.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from x8jax.dynamics import INTEGRATORS
+from x8jax.env import EnvParams, WindDistribution
+from x8jax.params import DEG, x8_params
+from x8jax.wind import LEVEL_WIND_SPEED, LEVELS, level_index
+
+SCENARIOS = ("nominal", "wind", "turbulence", "gusts", "turbulence_mix", "gusts_mix")
+MIX_SCENARIOS = ("turbulence_mix", "gusts_mix")
+REWARDS = ("base", "avp")
+AVP_CLIPS = (0.25, 0.25, 0.5)  # the paper's AVP clips for TD-MPC and SAC
+AVP_CLIPS_PPO = (0.45, 0.45, 0.1)  # and for PPO
+BASE_CLIPS = (0.5, 0.5, 0.0)
+TRAINING_TARGET_RANGE = (60.0, 30.0)  # deg, phi and theta, no-wind training
+NOMINAL_TARGET_RANGE = (45.0, 25.0)  # deg, the mixes
+
+
+def one_hot_level(level: str):
+    return jnp.zeros(4).at[level_index(level)].set(1.0)
+
+
+def wind_distribution(scenario: str, level: str) -> WindDistribution:
+    speed = float(LEVEL_WIND_SPEED[level_index(level)])
+    fixed = lambda v: jnp.array([v, v])
+    if scenario == "nominal":
+        return WindDistribution()
+    if scenario == "wind":
+        return WindDistribution(steady_speed=fixed(speed))
+    if scenario == "turbulence":
+        return WindDistribution(steady_speed=fixed(float(LEVEL_WIND_SPEED[1])),
+                                turbulence_levels=one_hot_level(level))
+    if scenario == "gusts":
+        return WindDistribution(gust_peak=fixed(speed))
+    if scenario == "turbulence_mix":
+        return WindDistribution(steady_speed=jnp.array([0.0, 23.0]),
+                                turbulence_levels=jnp.full(4, 0.25))
+    if scenario == "gusts_mix":
+        return WindDistribution(gust_peak=jnp.array([0.0, 23.0]))
+    raise ValueError(f"unknown scenario {scenario!r}; choose one of {SCENARIOS}")
+
+
+def make_params(scenario: str = "nominal", level: str = "off", *, variant: str = "icinco",
+                rate_limit: bool = False, reward: str = "base", reward_clips=None,
+                integrator: str = "jsbsim", **overrides) -> EnvParams:
+    """EnvParams for a scenario at a wind level (see the module docstring)."""
+    if scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r}; choose one of {SCENARIOS}")
+    if level not in LEVELS:
+        raise ValueError(f"unknown wind level {level!r}; choose one of {LEVELS}")
+    if scenario in MIX_SCENARIOS and level != "off":
+        raise ValueError(f"scenario {scenario!r} draws its level per reset; leave level at 'off'")
+    if reward not in REWARDS:
+        raise ValueError(f"unknown reward {reward!r}; choose one of {REWARDS}")
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"unknown integrator {integrator!r}; choose one of {INTEGRATORS}")
+    if reward_clips is None:
+        reward_clips = BASE_CLIPS if reward == "base" else AVP_CLIPS
+    reward_clips = jnp.asarray(reward_clips, dtype=jnp.zeros(()).dtype)
+    if reward_clips.shape != (3,):
+        raise ValueError(f"reward_clips must be (c_phi, c_theta, c_delta), got {reward_clips}")
+
+    wind = wind_distribution(scenario, level)
+    wind_fields = set(WindDistribution.__dataclass_fields__)
+    wind_overrides = {k: overrides.pop(k) for k in list(overrides) if k in wind_fields}
+    wind = wind.replace(**{k: jnp.asarray(v) for k, v in wind_overrides.items()})
+    unknown = set(overrides) - set(EnvParams.__dataclass_fields__)
+    if unknown:
+        raise ValueError(f"unknown parameters {sorted(unknown)}; EnvParams fields are "
+                         f"{sorted(EnvParams.__dataclass_fields__)}, WindDistribution fields "
+                         f"{sorted(wind_fields)}")
+
+    phi_max, theta_max = (NOMINAL_TARGET_RANGE if scenario in MIX_SCENARIOS
+                          else TRAINING_TARGET_RANGE)
+    limits = jnp.array([phi_max, theta_max]) * DEG
+    has_turbulence = bool(jnp.any(wind.turbulence_levels[1:] > 0))
+    has_gusts = bool(jnp.any(wind.gust_peak > 0))
+    params = EnvParams(x8=x8_params(variant, rate_limit), wind=wind, target_low=-limits,
+                       target_high=limits, reward_clips=reward_clips, integrator=integrator,
+                       turbulence=has_turbulence, gusts=has_gusts)
+    return params.replace(**overrides)
+
+
+def fixed_target(params: EnvParams, target) -> EnvParams:
+    """The same settings with every episode flying ``target`` = (phi_ref, theta_ref) [rad]."""
+    target = jnp.asarray(target)
+    return params.replace(target_low=target, target_high=target)

@@ -1,0 +1,116 @@
+"""The X8 flight-dynamics frame, in JSBSim's order.
+
+One `step` is one JSBSim ``run()``: integrate the state with the derivatives of the previous
+frame, then winds, flight controls (actuators), air data, forces and the new derivatives. A
+command written before a step therefore first moves the airframe one step later, exactly as in
+the simulator behind the paper. `initialize` plays the part of JSBSim's ``run_ic``.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from flax import struct
+
+from x8jax import aero, atmosphere
+from x8jax.actuators import ActuatorState, init_actuators, step_actuators
+from x8jax.dynamics import (INTEGRATORS, Derivatives, RigidBody, euler_from_dcm, fill_histories,
+                            ned_to_body, propagate_jsbsim, propagate_rk4, quaternion_from_euler,
+                            quaternion_rate, rotational_acceleration)
+from x8jax.params import X8Params
+from x8jax.wind import (GustProfile, WindConfig, WindState, init_wind, step_gust,
+                        step_turbulence, turbulence_to_frames)
+
+
+@struct.dataclass
+class SimState:
+    body: RigidBody
+    derivatives: Derivatives
+    actuators: ActuatorState
+    wind: WindState
+    air: aero.AirData  # air data of the current frame
+
+
+def air_relative(p: X8Params, body: RigidBody, wind_ned) -> aero.AirData:
+    t = ned_to_body(body.quaternion)
+    return aero.air_data(t @ (body.velocity - wind_ned), atmosphere.density(-body.position[2]))
+
+
+def derivatives_at(p: X8Params, body: RigidBody, actuators: ActuatorState, wind: WindState):
+    """State derivatives (as a RigidBody of rates of change) and the air data at this state."""
+    t = ned_to_body(body.quaternion)
+    air = air_relative(p, body, wind.total_ned)
+    force, moment = aero.forces_and_moments(p, air, body.rates - wind.turbulence_rates,
+                                            actuators.surfaces, actuators.throttle)
+    gravity = jnp.stack([jnp.zeros_like(p.gravity), jnp.zeros_like(p.gravity), p.gravity])
+    acceleration = t.T @ force / p.mass + gravity
+    rates_dot = rotational_acceleration(p.ixx, p.iyy, p.izz, p.j13, body.rates, moment)
+    rates_of_change = RigidBody(position=body.velocity, velocity=acceleration,
+                                quaternion=quaternion_rate(body.quaternion, body.rates),
+                                rates=rates_dot)
+    return rates_of_change, air
+
+
+def initialize(p: X8Params, body: RigidBody, wind_config: WindConfig) -> SimState:
+    """The state at rest in its initial condition, derivatives computed (JSBSim's run_ic)."""
+    dtype = body.velocity.dtype
+    actuators = init_actuators(dtype)
+    wind = init_wind(wind_config)
+    d, air = derivatives_at(p, body, actuators, wind)
+    derivatives = fill_histories(d.velocity, body.velocity, d.quaternion, d.rates)
+    return SimState(body=body, derivatives=derivatives, actuators=actuators, wind=wind, air=air)
+
+
+def initial_body(altitude, airspeed, dtype=jnp.float32) -> RigidBody:
+    """Wings level, heading north, body velocity (airspeed, 0, 0), no rotation."""
+    zero = jnp.zeros((), dtype)
+    return RigidBody(position=jnp.stack([zero, zero, -jnp.asarray(altitude, dtype)]),
+                     velocity=jnp.stack([jnp.asarray(airspeed, dtype), zero, zero]),
+                     quaternion=quaternion_from_euler(zero, zero, zero),
+                     rates=jnp.zeros((3,), dtype))
+
+
+def step_wind(p: X8Params, wind: WindState, config: WindConfig, body: RigidBody, normals,
+              gust_start, profile: GustProfile, dt, turbulence: bool, gusts: bool) -> WindState:
+    """Winds of the new frame: gust clock, turbulence filters, total wind.
+
+    ``turbulence`` and ``gusts`` are static switches: a scenario without them skips the work.
+    """
+    t = ned_to_body(body.quaternion)
+    running, frames, gust = wind.gust_running, wind.gust_frames, wind.gust_now_ned
+    if gusts:
+        running, frames, gust = step_gust(running, frames, gust_start, config.gust_ned, profile, dt)
+    xi, turb_ned, turb_rates = wind.turbulence, wind.total_ned * 0.0, wind.turbulence_rates
+    if turbulence:
+        v_rel = t @ (body.velocity - config.steady_ned - gust)
+        xi = step_turbulence(wind.turbulence, normals, config, -body.position[2],
+                             jnp.linalg.norm(v_rel), p.span, dt)
+        turb_ned, turb_rates = turbulence_to_frames(xi, config.turbulence_heading, t)
+    return WindState(turbulence=xi, gust_running=running, gust_frames=frames,
+                     total_ned=config.steady_ned + gust + turb_ned, gust_now_ned=gust,
+                     turbulence_rates=turb_rates)
+
+
+def step(p: X8Params, state: SimState, surface_commands, throttle_command, config: WindConfig,
+         normals, gust_start, dt, integrator: str = "jsbsim", turbulence: bool = True,
+         gusts: bool = True, profile: GustProfile = GustProfile()) -> SimState:
+    """One frame. ``surface_commands`` (aileron, elevator) in [-1, 1]; ``throttle_command`` in [0, 1]."""
+    if integrator == "jsbsim":
+        body, history = propagate_jsbsim(state.body, state.derivatives, dt)
+    elif integrator == "rk4":
+        body = propagate_rk4(
+            state.body, lambda b: derivatives_at(p, b, state.actuators, state.wind)[0], dt)
+        history = state.derivatives
+    else:
+        raise ValueError(f"unknown integrator {integrator!r}; choose one of {INTEGRATORS}")
+    wind = step_wind(p, state.wind, config, body, normals, gust_start, profile, dt,
+                     turbulence, gusts)
+    actuators = step_actuators(p, state.actuators, surface_commands, throttle_command, dt)
+    d, air = derivatives_at(p, body, actuators, wind)
+    derivatives = history.replace(acceleration=d.velocity, quaternion_dot=d.quaternion,
+                                  rates_dot=d.rates)
+    return SimState(body=body, derivatives=derivatives, actuators=actuators, wind=wind, air=air)
+
+
+def attitude(state: SimState) -> jnp.ndarray:
+    """(phi, theta, psi) [rad]."""
+    return euler_from_dcm(ned_to_body(state.body.quaternion))
