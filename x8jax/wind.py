@@ -106,7 +106,9 @@ def step_gust(running, frames, start, gust_ned, profile: GustProfile, dt):
     factor = gust_factor(frames * dt, profile)
     frames = frames + running.astype(frames.dtype)
     total = profile.startup + profile.steady + profile.end
-    finished = running & (frames * dt > total - 1e-6 * dt)
+    # JSBSim accumulates elapsed time in double; its clock reaches the total after
+    # total/dt frames (one rounding error above it). Half a frame of slack keeps float32 exact.
+    finished = running & (frames * dt > total - 0.5 * dt)
     gust = jnp.where(running & ~finished, factor, 0.0) * gust_ned
     running = running & ~finished
     frames = jnp.where(finished, 0, frames)

@@ -1,0 +1,146 @@
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from x8jax import AttitudeEnv, PID, PIDGains, make_params, rollout
+from x8jax.env import OBS_NAMES
+from x8jax.params import DEG
+from x8jax.scenarios import AVP_CLIPS, fixed_target
+
+ENV = AttitudeEnv()
+
+
+def random_rollout(params, key, n_envs, n_steps):
+    """Random actions through the auto-resetting step, vmapped; returns stacked outputs."""
+    def run(key):
+        k0, k1 = jax.random.split(key)
+        obs, state = ENV.reset(k0, params)
+
+        def one(s, k):
+            ka, ks = jax.random.split(k)
+            a = jax.random.uniform(ka, (2,), minval=-1.0, maxval=1.0)
+            obs, s, r, term, trunc, info = ENV.step(ks, s, a, params)
+            return s, (obs, r, trunc, info)
+
+        return jax.lax.scan(one, state, jax.random.split(k1, n_steps))[1]
+
+    return jax.jit(jax.vmap(run))(jax.random.split(key, n_envs))
+
+
+def test_reset_observation_layout():
+    params = make_params("nominal")
+    obs, state = ENV.reset(jax.random.PRNGKey(0), params)
+    assert obs.shape == (14,) and obs.dtype == jnp.float32 and len(OBS_NAMES) == 14
+    assert float(obs[2]) == pytest.approx(16.97 * 3.6, rel=1e-5)  # km/h
+    np.testing.assert_array_equal(obs[6:8], 0.0)  # first errors are relative to (0, 0)
+    np.testing.assert_array_equal(obs[10:14], 0.0)
+    target = np.asarray(state.target) / DEG
+    assert abs(target[0]) <= 60 and abs(target[1]) <= 30
+
+
+def test_step_observation_errors_integrals_and_reward():
+    params = fixed_target(make_params("nominal"), jnp.array([0.3, -0.1]))
+    obs, state = ENV.reset(jax.random.PRNGKey(0), params)
+    obs, state, reward, terminated, truncated, info = ENV.step_env(
+        jax.random.PRNGKey(1), state, jnp.array([0.5, 2.0]), params)
+    np.testing.assert_allclose(obs[6:8], jnp.array([0.3, -0.1]) - obs[0:2], atol=1e-7)
+    np.testing.assert_allclose(obs[12:14], obs[6:8] * 0.01, atol=1e-8)
+    np.testing.assert_array_equal(obs[10:12], [0.5, 1.0])  # the action, clipped
+    expected = -(min(abs(0.3 - obs[0]) / 3.3, 0.5) + min(abs(-0.1 - obs[1]) / 2.25, 0.5))
+    assert float(reward) == pytest.approx(float(expected), rel=1e-6)
+    assert not bool(terminated) and not bool(truncated)
+    assert info["surfaces"].shape == (2,)
+
+
+def test_avp_reward_penalises_action_change():
+    params = fixed_target(make_params("nominal", reward="avp"), jnp.zeros(2))
+    _, state = ENV.reset(jax.random.PRNGKey(0), params)
+    base = ENV.reward(state, jnp.zeros(2), params)
+    jump = ENV.reward(state, jnp.array([1.0, -1.0]), params)
+    assert float(base - jump) == pytest.approx(min(1.0 / 2.0, AVP_CLIPS[2]))
+
+
+def test_truncation_and_auto_reset_keep_final_observation():
+    params = make_params("nominal", max_steps=5)
+    obs, state = ENV.reset(jax.random.PRNGKey(0), params)
+    for i in range(5):
+        obs, state, _, _, truncated, info = ENV.step(jax.random.PRNGKey(i), state,
+                                                     jnp.array([0.3, 0.1]), params)
+    assert bool(truncated)
+    assert int(state.time_step) == 0  # a fresh episode
+    np.testing.assert_array_equal(obs[10:14], 0.0)  # the reset observation
+    assert float(info["final_obs"][10]) == pytest.approx(0.3)  # the finished episode's last one
+
+
+def test_out_of_bounds_state_truncates():
+    params = make_params("nominal")
+    _, state = ENV.reset(jax.random.PRNGKey(0), params)
+    spun = state.replace(sim=state.sim.replace(
+        body=state.sim.body.replace(rates=jnp.array([0.0, 0.0, 40.0]))))
+    assert bool(ENV.out_of_bounds(spun, params))
+    assert not bool(ENV.out_of_bounds(state, params))
+
+
+def test_severe_wind_random_actions_stay_finite_and_in_bounds():
+    params = make_params("turbulence", "severe", gust_peak=jnp.array([23.0, 23.0]), gusts=True)
+    obs, rewards, truncated, info = random_rollout(params, jax.random.PRNGKey(0), 32, 2000)
+    assert bool(jnp.all(jnp.isfinite(obs))) and bool(jnp.all(jnp.isfinite(rewards)))
+    assert not bool(info["out_of_bounds"].any())
+    assert int(truncated.sum()) == 32  # each env truncated once, at step 2000
+    assert float(rewards.min()) >= -1.0 and float(rewards.max()) <= 0.0
+
+
+def test_same_key_same_trajectory_and_different_key_differs():
+    params = make_params("turbulence", "moderate")
+    a = random_rollout(params, jax.random.PRNGKey(7), 2, 300)[0]
+    b = random_rollout(params, jax.random.PRNGKey(7), 2, 300)[0]
+    c = random_rollout(params, jax.random.PRNGKey(8), 2, 300)[0]
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a, c)
+
+
+def test_vmap_over_environments_equals_single_runs():
+    params = make_params("gusts", "light")
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    batched = jax.vmap(ENV.reset, in_axes=(0, None))(keys, params)[0]
+    single = jnp.stack([ENV.reset(k, params)[0] for k in keys])
+    np.testing.assert_allclose(batched, single, rtol=1e-6)
+
+
+def test_pid_reduces_tracking_error():
+    params = make_params("nominal")
+    target = jnp.array([20.0, 10.0]) * DEG
+    traj = rollout(PID, PIDGains(), fixed_target(params, target), jax.random.PRNGKey(0), 500)
+    err = jnp.abs(traj.target - traj.attitude)
+    assert float(err[0].max()) > 0.15
+    assert float(err[-100:].max()) < 0.1 * float(err[0].max())
+
+
+def test_float64_mode_runs():
+    code = ("import jax, jax.numpy as jnp; from x8jax import AttitudeEnv, make_params;"
+            "env=AttitudeEnv(); p=make_params('turbulence','light');"
+            "o,s=env.reset(jax.random.PRNGKey(0),p);"
+            "o,s,r,_,_,_=env.step(jax.random.PRNGKey(1),s,jnp.array([0.1,0.2]),p);"
+            "assert o.dtype==jnp.float64 and s.sim.body.velocity.dtype==jnp.float64, o.dtype;"
+            "assert bool(jnp.all(jnp.isfinite(o))); print('ok')")
+    env = {**os.environ, "JAX_ENABLE_X64": "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().endswith("ok")
+
+
+def test_make_params_errors_name_what_exists():
+    with pytest.raises(ValueError, match="turbulence_mix"):
+        make_params("storm")
+    with pytest.raises(ValueError, match="severe"):
+        make_params("gusts", "extreme")
+    with pytest.raises(ValueError, match="gust_peak"):
+        make_params("gusts", "light", gust_speed=3.0)
+    with pytest.raises(ValueError, match="draws its level"):
+        make_params("gusts_mix", "light")

@@ -1,0 +1,67 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from x8jax import PID, PIDGains, evaluate_policy, make_params
+from x8jax.evaluate import Trajectory, episode_metrics, seed_statistics, summarize_episodes
+
+# Issue 2's acceptance: PID on the paper's no-wind targets (avg RMSE tolerance, fluct tolerance).
+PAPER_PID = {"easy": (0.0229, 0.10, 0.00040), "medium": (0.0612, 0.10, 0.00093),
+             "hard": (0.2010, 0.15, 0.00166)}
+
+
+@pytest.mark.parametrize("refs", ["easy", "medium", "hard"])
+def test_pid_reproduces_the_paper_without_wind(refs):
+    gains = jax.tree.map(lambda x: jnp.asarray(x)[None], PIDGains())
+    m = evaluate_policy(PID, gains, make_params("nominal"), refs)
+    rmse, tol, fluct = PAPER_PID[refs]
+    assert m["rmse"] == pytest.approx(rmse, rel=tol)
+    assert m["fluct"] == pytest.approx(fluct, rel=0.25)
+    assert m["rmse"] == pytest.approx((m["roll_rmse"] + m["pitch_rmse"]) / 2)
+    assert m["n_out_of_bounds"] == 0 and m["n_seeds"] == 1 and m["rmse_sem"] is None
+
+
+def make_traj(errors, surfaces, out_of_bounds_at=None):
+    n, t = errors.shape[:2]
+    alive = np.ones((n, t), bool)
+    oob = np.zeros((n, t), bool)
+    if out_of_bounds_at is not None:
+        episode, step = out_of_bounds_at
+        oob[episode, step] = True
+        alive[episode, step + 1:] = False
+    return Trajectory(attitude=jnp.zeros((n, t, 2)), target=jnp.asarray(errors),
+                      surfaces=jnp.asarray(surfaces), action=jnp.zeros((n, t, 2)),
+                      alive=jnp.asarray(alive), out_of_bounds=jnp.asarray(oob))
+
+
+def test_rmse_and_fluctuation_formulas():
+    errors = np.zeros((2, 4, 2))
+    errors[..., 0] = 0.3  # roll error everywhere
+    errors[0, :, 1] = 0.4  # pitch error in episode 0 only
+    surfaces = np.zeros((2, 4, 2))
+    surfaces[0, :, 0] = [0.1, 0.2, 0.1, 0.1]  # |changes| 0.1, 0.1, 0.1, 0 -> mean 0.075
+    m = summarize_episodes(episode_metrics(make_traj(errors, surfaces)))
+    assert float(m["roll_rmse"]) == pytest.approx(0.3)
+    assert float(m["pitch_rmse"]) == pytest.approx(np.sqrt(0.16 / 2))
+    assert float(m["rmse"]) == pytest.approx((0.3 + np.sqrt(0.08)) / 2)
+    assert float(m["fluct"]) == pytest.approx(0.075 / 4)  # mean over 2 episodes x 2 surfaces
+    assert int(m["n_out_of_bounds"]) == 0
+
+
+def test_out_of_bounds_episode_is_counted_and_its_later_steps_masked():
+    errors = np.full((2, 4, 2), 0.1)
+    errors[1, 2:, :] = 5.0  # the exit step and after: excluded
+    m = summarize_episodes(episode_metrics(make_traj(errors, np.zeros((2, 4, 2)), (1, 2))))
+    assert int(m["n_out_of_bounds"]) == 1
+    assert float(m["rmse"]) == pytest.approx(0.1)
+
+
+def test_seed_statistics_mean_and_sem():
+    per_seed = {"rmse": np.array([0.1, 0.2, 0.3]), "fluct": np.array([1.0, 1.0, 1.0]),
+                "roll_rmse": np.zeros(3), "pitch_rmse": np.zeros(3),
+                "n_out_of_bounds": np.array([0, 1, 2])}
+    s = seed_statistics(per_seed)
+    assert s["rmse"] == pytest.approx(0.2)
+    assert s["rmse_sem"] == pytest.approx(0.1 / np.sqrt(3))
+    assert s["fluct_sem"] == 0.0 and s["n_out_of_bounds"] == 3 and s["n_seeds"] == 3
