@@ -13,12 +13,14 @@ import time
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from experiments.controllers import get_controller
 from experiments.paper_values import paper_value
 from experiments.sweeps import expand
-from experiments.tables import write_markdown
-from x8jax import evaluate_policy, make_params
+from experiments import figures
+from experiments.tables import write_csv, write_markdown
+from x8jax import evaluate_policy, make_params, rollout_targets, targets_rad
 
 RECORD_KEY = ("controller", "variant", "train_scenario", "preset", "scenario", "level", "refs",
               "n_seeds_requested")
@@ -43,6 +45,52 @@ def save_records(out_dir: str, records: list) -> None:
         json.dump(records, f, indent=1)
     os.replace(tmp, path)  # atomic: a kill never leaves a half-written summary
     write_markdown(records, os.path.join(out_dir, "summary.md"))
+    write_csv(records, os.path.join(out_dir, "summary.csv"))
+
+
+def trajectory_settings(run) -> list:
+    """One trajectory per scenario of a run: the hardest level and reference set it flies."""
+    chosen = {}
+    for e in run.evaluations:
+        chosen[e.scenario] = e  # evaluations are listed from easy/off to hard/severe
+    return list(chosen.values())
+
+
+def save_trajectories(out_dir, run, policy, params_batch, eval_key) -> None:
+    """Seed 0 flying the first target of each chosen setting, as .npz, then its figure."""
+    folder = os.path.join(out_dir, "trajectories")
+    os.makedirs(folder, exist_ok=True)
+    first_seed = jax.tree.map(lambda x: x[0], params_batch)
+    for e in trajectory_settings(run):
+        name = f"{run.controller}_{run.variant}_{e.scenario}_{e.level}_{e.refs}_0"
+        path = os.path.join(folder, name + ".npz")
+        if os.path.exists(path):
+            continue
+        traj = rollout_targets(policy, first_seed, make_params(e.scenario, e.level),
+                               jnp.asarray(targets_rad(e.refs)[:1]),
+                               jax.random.PRNGKey(eval_key), 2000)
+        data = {k: np.asarray(getattr(traj, k)[0]) for k in ("attitude", "target", "surfaces")}
+        data["time_s"] = 0.01 * np.arange(1, data["attitude"].shape[0] + 1)
+        np.savez(path, **data)
+
+
+def write_figures(out_dir: str, records: list) -> list:
+    """Every figure the saved results allow; returns the paths written."""
+    folder = os.path.join(out_dir, "figures")
+    os.makedirs(folder, exist_ok=True)
+    written = []
+    for scenario in ("turbulence", "gusts"):
+        path = os.path.join(folder, f"{scenario}_bars.png")
+        if figures.wind_bars(records, scenario, path):
+            written.append(path)
+    traj_dir = os.path.join(out_dir, "trajectories")
+    for name in sorted(os.listdir(traj_dir)) if os.path.isdir(traj_dir) else []:
+        data = np.load(os.path.join(traj_dir, name))
+        path = os.path.join(folder, name.replace(".npz", ".png"))
+        figures.trajectory(data["time_s"], data["attitude"], data["target"], data["surfaces"],
+                           path, title=name.replace(".npz", "").replace("_", " "))
+        written.append(path)
+    return written
 
 
 def log(message: str) -> None:
@@ -91,5 +139,9 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int = 5, a
                 f"{e.refs}: rmse {metrics['rmse']:.4f} fluct {metrics['fluct']:.5f} "
                 f"oob {metrics['n_out_of_bounds']}  ({elapsed:.1f} s, {steps / elapsed:,.0f} "
                 f"steps/s, {time.time() - start:.0f} s elapsed)")
+        save_trajectories(out_dir, run, policy, params_batch, eval_key)
+        write_figures(out_dir, records)
     save_records(out_dir, records)
+    written = write_figures(out_dir, records)
+    log(f"wrote {out_dir}/summary.json, summary.csv, summary.md and {len(written)} figure(s)")
     return records

@@ -1,27 +1,63 @@
-"""Markdown tables of sweep records with the paper's values beside ours."""
+"""Tables of sweep records: every record as Markdown and CSV, and the paper's own layouts
+(Table 5, Table 6, Figures 4 and 5 as numbers) with the paper's values beside ours.
+
+Ours are mean ± SEM over trained seeds, with a percentile-bootstrap 95 % interval of the mean
+where there are at least two seeds.
+"""
 
 from __future__ import annotations
 
+import csv
+
+import numpy as np
+
+from experiments.paper_values import GUSTS, NO_WIND, TURBULENCE, WIND_VARIANT
+
+CSV_KEYS = ("controller", "variant", "train_scenario", "preset", "scenario", "level", "refs",
+            "n_seeds", "rmse", "rmse_sem", "rmse_ci_low", "rmse_ci_high", "roll_rmse",
+            "pitch_rmse", "fluct", "fluct_sem", "n_out_of_bounds", "paper_rmse", "paper_fluct")
+LEVELS = ("off", "light", "moderate", "severe")
+
+
+def bootstrap_interval(values, n_resamples: int = 10000, seed: int = 0):
+    """95 % percentile-bootstrap interval of the mean of ``values``; None below two values."""
+    values = np.asarray(values, dtype=float)
+    if values.size < 2:
+        return None
+    rng = np.random.default_rng(seed)
+    means = values[rng.integers(0, values.size, (n_resamples, values.size))].mean(axis=1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
+def with_intervals(record: dict) -> dict:
+    interval = bootstrap_interval(record.get("rmse_per_seed", []))
+    low, high = interval if interval else (None, None)
+    return {**record, "rmse_ci_low": low, "rmse_ci_high": high}
+
 
 def fmt(value, digits=4):
-    if value is None:
-        return "-"
-    return f"{value:.{digits}f}"
+    return "-" if value is None else f"{value:.{digits}f}"
 
 
 def fmt_mean_sem(mean, sem, digits=4):
     return fmt(mean, digits) if sem is None else f"{fmt(mean, digits)} ± {fmt(sem, digits)}"
 
 
-def markdown_table(records: list) -> str:
+def fmt_interval(record):
+    if record.get("rmse_ci_low") is None:
+        return "-"
+    return f"[{record['rmse_ci_low']:.4f}, {record['rmse_ci_high']:.4f}]"
+
+
+def records_table(records: list) -> str:
     header = ("| controller | variant | train | scenario | level | refs | seeds | avg RMSE | "
-              "paper RMSE | roll | pitch | fluct | paper fluct | OOB |")
+              "95 % CI | paper RMSE | roll | pitch | fluct | paper fluct | OOB |")
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
-    for r in records:
+    for r in map(with_intervals, records):
         lines.append(
             f"| {r['controller']} | {r['variant']} | {r['train_scenario']} | {r['scenario']} | "
             f"{r['level']} | {r['refs']} | {r['n_seeds']} | "
-            f"{fmt_mean_sem(r['rmse'], r.get('rmse_sem'))} | "
+            f"{fmt_mean_sem(r['rmse'], r.get('rmse_sem'))} | {fmt_interval(r)} | "
             f"{fmt_mean_sem(r.get('paper_rmse'), r.get('paper_rmse_sem'))} | "
             f"{fmt(r['roll_rmse'])} | {fmt(r['pitch_rmse'])} | "
             f"{fmt_mean_sem(r['fluct'], r.get('fluct_sem'), 5)} | {fmt(r.get('paper_fluct'), 5)} | "
@@ -29,11 +65,106 @@ def markdown_table(records: list) -> str:
     return "\n".join(lines)
 
 
+def find(records, **match):
+    for r in records:
+        if all(r.get(k) == v for k, v in match.items()):
+            return r
+    return None
+
+
+def nominal_cell(records, controller, variant, metric="rmse"):
+    """Ours for the paper's "nominal" column: mean of easy and medium, per seed, then mean ± SEM."""
+    easy = find(records, controller=controller, variant=variant, scenario="nominal", refs="easy")
+    medium = find(records, controller=controller, variant=variant, scenario="nominal",
+                  refs="medium")
+    if easy is None or medium is None:
+        return None, None
+    a = np.asarray(easy.get(f"{metric}_per_seed", [easy[metric]]))
+    b = np.asarray(medium.get(f"{metric}_per_seed", [medium[metric]]))
+    per_seed = (a + b) / 2 if a.shape == b.shape else np.array([(a.mean() + b.mean()) / 2])
+    sem = float(per_seed.std(ddof=1) / np.sqrt(per_seed.size)) if per_seed.size > 1 else None
+    return float(per_seed.mean()), sem
+
+
+def paper_nominal(controller, variant, index):
+    row = NO_WIND.get((controller, variant))
+    if row is None:
+        return None
+    return (row["easy"][index] + row["medium"][index]) / 2
+
+
+def percent(value, sem=None):
+    if value is None:
+        return "-"
+    return f"{100 * value:.2f}" + ("" if sem is None else f" ± {100 * sem:.2f}")
+
+
+def no_wind_tables(records: list) -> str:
+    """Tables 5 and 6 of the paper (x 1e-2): nominal (mean of easy and medium) and hard."""
+    pairs = sorted({(r["controller"], r["variant"]) for r in records
+                    if r["scenario"] == "nominal"})
+    if not pairs:
+        return ""
+    lines = ["### No wind (the paper's Tables 5 and 6, values x 1e-2)", "",
+             "| controller | variant | seeds | nominal RMSE | paper | hard RMSE | paper | "
+             "nominal fluct | paper | hard fluct | paper |", "|" + "---|" * 11]
+    for controller, variant in pairs:
+        hard = find(records, controller=controller, variant=variant, scenario="nominal",
+                    refs="hard")
+        nominal, nominal_sem = nominal_cell(records, controller, variant)
+        fluct, _ = nominal_cell(records, controller, variant, "fluct")
+        paper = NO_WIND.get((controller, variant), {})
+        lines.append(
+            f"| {controller} | {variant} | {hard['n_seeds'] if hard else '-'} | "
+            f"{percent(nominal, nominal_sem)} | {percent(paper_nominal(controller, variant, 0))} | "
+            f"{percent(hard['rmse'], hard.get('rmse_sem')) if hard else '-'} | "
+            f"{percent(paper['hard'][0], paper['hard'][1]) if paper else '-'} | "
+            f"{percent(fluct)} | {percent(paper_nominal(controller, variant, 2))} | "
+            f"{percent(hard['fluct']) if hard else '-'} | "
+            f"{percent(paper['hard'][2]) if paper else '-'} |")
+    return "\n".join(lines)
+
+
+def wind_table(records: list, scenario: str) -> str:
+    """Figure 4 (turbulence) or 5 (gusts) as numbers: avg RMSE per level, ours / paper."""
+    rows = [r for r in records if r["scenario"] == scenario]
+    if not rows:
+        return ""
+    paper = {"turbulence": TURBULENCE, "gusts": GUSTS}[scenario]
+    figure = {"turbulence": 4, "gusts": 5}[scenario]
+    lines = [f"### {scenario.capitalize()} (the paper's Figure {figure}): avg RMSE, ours / paper",
+             "", "| controller | variant | refs | " + " | ".join(LEVELS) + " |",
+             "|" + "---|" * (3 + len(LEVELS))]
+    for controller, variant, refs in sorted({(r["controller"], r["variant"], r["refs"])
+                                             for r in rows}):
+        cells = []
+        for i, level in enumerate(LEVELS):
+            r = find(rows, controller=controller, variant=variant, refs=refs, level=level)
+            ours = fmt_mean_sem(r["rmse"], r.get("rmse_sem")) if r else "-"
+            theirs = (paper.get(controller, {}).get(refs, (None,) * 4)[i]
+                      if WIND_VARIANT.get(controller) == variant else None)
+            cells.append(f"{ours} / {fmt(theirs)}")
+        lines.append(f"| {controller} | {variant} | {refs} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+INTRO = ("Avg RMSE = (roll RMSE + pitch RMSE) / 2 [rad] over 25 episodes x 2000 steps per row; "
+         "fluctuation = mean |surface change| per step [rad], mean of aileron and elevator; ± is "
+         "the standard error over trained seeds, CI a bootstrap 95 % interval of the seed mean; "
+         "OOB = episodes that left the state bounds (counted, their steps up to the exit "
+         "included).")
+
+
 def write_markdown(records: list, path: str) -> None:
-    text = ("# Results\n\nAvg RMSE = (roll RMSE + pitch RMSE) / 2 [rad] over 25 episodes x 2000 "
-            "steps per row; fluctuation = mean |surface change| per step [rad], mean of aileron "
-            "and elevator; ± is the standard error over trained seeds; OOB = episodes that left "
-            "the state bounds (counted, their steps up to the exit included).\n\n"
-            + markdown_table(records) + "\n")
+    sections = [no_wind_tables(records), wind_table(records, "turbulence"),
+                wind_table(records, "gusts"), "### Every record\n\n" + records_table(records)]
     with open(path, "w") as f:
-        f.write(text)
+        f.write("# Results\n\n" + INTRO + "\n\n" + "\n\n".join(s for s in sections if s) + "\n")
+
+
+def write_csv(records: list, path: str) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=CSV_KEYS, extrasaction="ignore")
+        writer.writeheader()
+        for r in map(with_intervals, records):
+            writer.writerow({k: r.get(k) for k in CSV_KEYS})

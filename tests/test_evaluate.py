@@ -65,3 +65,4 @@ def test_seed_statistics_mean_and_sem():
     assert s["rmse"] == pytest.approx(0.2)
     assert s["rmse_sem"] == pytest.approx(0.1 / np.sqrt(3))
     assert s["fluct_sem"] == 0.0 and s["n_out_of_bounds"] == 3 and s["n_seeds"] == 3
+    assert s["rmse_per_seed"] == pytest.approx([0.1, 0.2, 0.3])

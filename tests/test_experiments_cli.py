@@ -37,6 +37,12 @@ def test_run_pid_writes_summary_and_rerun_skips(tmp_path, capsys):
     easy = next(r for r in records if r["scenario"] == "nominal" and r["refs"] == "easy")
     assert easy["paper_rmse"] == 0.0229 and easy["rmse"] == pytest.approx(0.0229, rel=0.1)
     assert "0.0229" in (out_dir / "summary.md").read_text()
+    assert "Tables 5 and 6" in (out_dir / "summary.md").read_text()
+    csv_lines = (out_dir / "summary.csv").read_text().splitlines()
+    assert len(csv_lines) == 20 and csv_lines[0].startswith("controller,variant")
+    pngs = {p.name for p in (out_dir / "figures").glob("*.png")}
+    assert {"turbulence_bars.png", "gusts_bars.png", "pid_base_nominal_off_hard_0.png"} <= pngs
+    assert all((out_dir / "figures" / p).stat().st_size > 10_000 for p in pngs)
     capsys.readouterr()
     assert main(["run", "pid", "--out", str(out_dir)]) == 0
     assert "skipped" in capsys.readouterr().out

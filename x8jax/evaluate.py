@@ -110,7 +110,8 @@ def make_evaluate(policy: Policy, num_steps: int = 2000):
 
 
 def seed_statistics(per_seed: dict) -> dict:
-    """Mean over seeds and the standard error of the mean (ddof 1; None for a single seed)."""
+    """Mean over seeds, the standard error of the mean (ddof 1; None for a single seed) and the
+    per-seed values of the two headline metrics."""
     out = {}
     n = int(np.asarray(per_seed["rmse"]).shape[0])
     for name, values in per_seed.items():
@@ -121,6 +122,7 @@ def seed_statistics(per_seed: dict) -> dict:
         out[name] = float(values.mean())
         if name in ("rmse", "fluct"):
             out[f"{name}_sem"] = (float(values.std(ddof=1) / math.sqrt(n)) if n > 1 else None)
+            out[f"{name}_per_seed"] = [float(v) for v in values]
     out["n_seeds"] = n
     return out
 
