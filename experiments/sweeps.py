@@ -2,15 +2,24 @@
 
 A run = (controller, variant, training scenario) trained with a preset on a batch of seeds in
 one program, then evaluated on a list of (scenario, level, refs) settings.
+
+* ``pid``: the PID everywhere the paper evaluated it.
+* ``nominal`` (Table 5): each controller trained and flown without wind (``--variants`` adds
+  variants beyond ``base``).
+* ``smoothing`` (Table 6): base, CAPS and AVP for PPO and SAC; base and AVP for TD-MPC2.
+* ``turbulence`` (Figure 4) / ``gusts`` (Figure 5): PPO and SAC with CAPS, TD-MPC2 with AVP trained
+  on the wind mix, and the PID, flown on easy and medium at every level.
+* ``paper``: all of the above, each distinct run trained once.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
-from experiments.controllers import get_controller
+from experiments.controllers import CONTROLLERS, get_controller
 
 WIND_LEVELS = ("off", "light", "moderate", "severe")
+ALL_CONTROLLERS = ("pid", "ppo", "sac", "tdmpc2")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,33 +40,70 @@ class Run:
 NO_WIND_EVALS = tuple(Evaluation("nominal", "off", refs) for refs in ("easy", "medium", "hard"))
 WIND_EVALS = {scenario: tuple(Evaluation(scenario, level, refs) for refs in ("easy", "medium")
                               for level in WIND_LEVELS) for scenario in ("turbulence", "gusts")}
+WIND_VARIANTS = {"pid": "base", "ppo": "caps", "sac": "caps", "tdmpc2": "avp"}
+SMOOTHING_VARIANTS = {"pid": ("base",), "ppo": ("base", "caps", "avp"),
+                      "sac": ("base", "caps", "avp"), "tdmpc2": ("base", "avp")}
 
 
-def pid_sweep(algos, variants):
-    del algos, variants
+def pid_runs(variants):
+    del variants
     return [Run("pid", "base", "nominal",
                 NO_WIND_EVALS + WIND_EVALS["turbulence"] + WIND_EVALS["gusts"])]
 
 
-def nominal_sweep(algos, variants):
-    """The paper's Table 5/6 layout: each controller and variant trained and flown without wind."""
-    controllers = [get_controller(a) for a in (algos or ("pid",))]
-    known = {v for c in controllers for v in c.variants}
-    for variant in variants or ():
-        if variant not in known:
-            raise ValueError(f"unknown variant {variant!r}; choose from {sorted(known)}")
+def nominal_runs(variants):
     runs = []
-    for c in controllers:
-        chosen = [v for v in c.variants if variants is None or v in variants] or ["base"]
-        runs += [Run(c.name, v, "nominal", NO_WIND_EVALS) for v in chosen
-                 if v in c.variants]
+    for name in ALL_CONTROLLERS:
+        chosen = [v for v in SMOOTHING_VARIANTS[name] if v in (variants or ("base",))]
+        runs += [Run(name, v, "nominal", NO_WIND_EVALS) for v in chosen or ["base"]]
     return runs
 
 
-SWEEPS = {"pid": pid_sweep, "nominal": nominal_sweep}
+def smoothing_runs(variants):
+    del variants
+    return [Run(name, v, "nominal", NO_WIND_EVALS)
+            for name in ALL_CONTROLLERS for v in SMOOTHING_VARIANTS[name]]
+
+
+def wind_runs(scenario):
+    def runs(variants):
+        del variants
+        return [Run(name, WIND_VARIANTS[name], "nominal" if name == "pid" else f"{scenario}_mix",
+                    WIND_EVALS[scenario]) for name in ALL_CONTROLLERS]
+    return runs
+
+
+def paper_runs(variants):
+    """Every run of the paper's sweeps; a run shared by two sweeps trains once."""
+    merged = {}
+    for sweep in ("nominal", "smoothing", "turbulence", "gusts"):
+        for run in SWEEPS[sweep](variants):
+            key = (run.controller, run.variant, run.train_scenario)
+            evals = merged.get(key, ())
+            merged[key] = evals + tuple(e for e in run.evaluations if e not in evals)
+    return [Run(*key, evals) for key, evals in merged.items()]
+
+
+SWEEPS = {"pid": pid_runs, "nominal": nominal_runs, "smoothing": smoothing_runs,
+          "turbulence": wind_runs("turbulence"), "gusts": wind_runs("gusts"),
+          "paper": paper_runs}
 
 
 def expand(sweep: str, algos=None, variants=None) -> list:
+    """The runs of a sweep, kept to ``algos`` and ``variants`` where given."""
     if sweep not in SWEEPS:
         raise ValueError(f"unknown sweep {sweep!r}; choose one of {sorted(SWEEPS)}")
-    return SWEEPS[sweep](algos, variants)
+    for name in algos or ():
+        get_controller(name)  # unknown names are errors that list what exists
+    known_variants = sorted({v for vs in SMOOTHING_VARIANTS.values() for v in vs})
+    for v in variants or ():
+        if v not in known_variants:
+            raise ValueError(f"unknown variant {v!r}; choose from {known_variants}")
+    runs = [r for r in SWEEPS[sweep](variants)
+            if (algos is None or r.controller in algos)
+            and (variants is None or r.variant in variants or sweep == "pid")]
+    if algos is None:  # by default, the controllers this installation provides
+        runs = [r for r in runs if r.controller in CONTROLLERS]
+    if not runs:
+        raise ValueError(f"sweep {sweep!r} has no run for algos={algos} variants={variants}")
+    return runs

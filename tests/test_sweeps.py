@@ -1,0 +1,37 @@
+import pytest
+
+from experiments.controllers import CONTROLLERS
+from experiments.sweeps import SWEEPS, expand, paper_runs
+
+
+def test_paper_sweep_trains_each_distinct_run_once_with_all_its_evaluations():
+    runs = paper_runs(None)
+    keys = [(r.controller, r.variant, r.train_scenario) for r in runs]
+    assert len(keys) == len(set(keys))
+    pid = next(r for r in runs if r.controller == "pid")
+    assert len(pid.evaluations) == len(set(pid.evaluations)) == 3 + 8 + 8
+    assert ("ppo", "caps", "turbulence_mix") in keys and ("tdmpc2", "avp", "gusts_mix") in keys
+    ppo_base = next(r for r in runs if r.controller == "ppo" and r.variant == "base")
+    assert {e.refs for e in ppo_base.evaluations} == {"easy", "medium", "hard"}
+    assert len(runs) == 1 + 3 + 3 + 2 + 3 * 2  # smoothing runs + three wind-mix runs per scenario
+
+
+def test_nominal_variants_and_algos_filter():
+    runs = SWEEPS["nominal"](("base", "caps", "avp"))
+    assert {(r.controller, r.variant) for r in runs} >= {("ppo", "caps"), ("sac", "avp"),
+                                                         ("tdmpc2", "avp"), ("pid", "base")}
+    only_pid = expand("nominal", algos=["pid"], variants=["base", "caps"])
+    assert [(r.controller, r.variant) for r in only_pid] == [("pid", "base")]
+
+
+def test_default_expansion_uses_registered_controllers_only():
+    assert all(r.controller in CONTROLLERS for r in expand("paper"))
+
+
+def test_expansion_errors_name_what_exists():
+    with pytest.raises(ValueError, match="smoothing"):
+        expand("tables")
+    with pytest.raises(ValueError, match="caps"):
+        expand("nominal", variants=["smooth"])
+    with pytest.raises(ValueError, match="pid"):
+        expand("nominal", algos=["a2c"])
