@@ -79,7 +79,7 @@ def step_wind(p: X8Params, wind: WindState, config: WindConfig, body: RigidBody,
     running, frames, gust = wind.gust_running, wind.gust_frames, wind.gust_now_ned
     if gusts:
         running, frames, gust = step_gust(running, frames, gust_start, config.gust_ned, profile, dt)
-    xi, turb_ned, turb_rates = wind.turbulence, wind.total_ned * 0.0, wind.turbulence_rates
+    xi, turb_ned, turb_rates = wind.turbulence, jnp.zeros_like(gust), wind.turbulence_rates
     if turbulence:
         v_rel = t @ (body.velocity - config.steady_ned - gust)
         xi = step_turbulence(wind.turbulence, normals, config, -body.position[2],
