@@ -78,10 +78,16 @@ class WindState:
 
 
 def init_wind(config: WindConfig) -> WindState:
+    """The wind of the initial frame: still air.
+
+    The paper's environment writes the episode's wind after JSBSim's ``run_ic`` (the IC wind is
+    unusable), so the initial frame -- its air data and the derivatives of the first integration
+    step -- sees no wind; the wind acts from the first step on.
+    """
     dtype = config.steady_ned.dtype
     zero3 = jnp.zeros((3,), dtype)
     return WindState(turbulence=jnp.zeros((6,), dtype), gust_running=jnp.asarray(False),
-                     gust_frames=jnp.asarray(0, jnp.int32), total_ned=config.steady_ned,
+                     gust_frames=jnp.asarray(0, jnp.int32), total_ned=zero3,
                      gust_now_ned=zero3, turbulence_rates=zero3)
 
 
