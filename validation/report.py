@@ -278,8 +278,8 @@ def wgs84_section(traces, context) -> list[str]:
         "Earth's rotation rate in its inertial body rates (gyroscopic coupling) and feels "
         "Coriolis accelerations. The flat-Earth model differs by these terms only. Giving x8jax "
         "the effective gravity (a parameter, `X8Params.gravity`) removes most of the difference; "
-        "what remains is Coriolis and Earth-rate coupling (and their growth where the PID "
-        "saturates, as on the hard targets):", "",
+        "what remains is Coriolis and Earth-rate coupling, amplified where the PID saturates "
+        "(hard targets) and by open-loop lateral modes (the `gryte` doublets):", "",
         *table(["scenario", "state", "x8jax g = 9.80665", f"x8jax g = {gravity:.4f}"],
                ([r.scenario.name, s, fmt(r.max_abs_err[s]),
                  fmt(r.extra["effective_gravity_err"][s])]
