@@ -1,0 +1,252 @@
+"""TD-MPC2 (tiny preset): model pieces, the planner on a known reward, and training behaviour."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from x8jax import AttitudeEnv, make_params
+from x8jax.agents import tdmpc2
+from x8jax.agents.tdmpc2 import world_model as wm
+from x8jax.agents.tdmpc2.planner import initial_mean, plan
+from x8jax.agents.tdmpc2.train import ReplayBuffer
+from x8jax.env import ACTION_SIZE, OBS_SIZE
+
+TINY = tdmpc2.get_config("tiny")
+
+
+def test_simnorm_groups_are_distributions():
+    x = 3.0 * jax.random.normal(jax.random.PRNGKey(0), (5, 32))
+    groups = wm.simnorm(x, 8).reshape(5, 4, 8)
+    np.testing.assert_allclose(groups.sum(-1), 1.0, rtol=1e-6)
+    assert bool(jnp.all(groups > 0))
+    # Each group is the softmax of its own entries only.
+    np.testing.assert_allclose(groups[:, 1], jax.nn.softmax(x.reshape(5, 4, 8)[:, 1]), rtol=1e-6)
+
+
+def test_encoder_and_dynamics_end_in_simnorm():
+    params = wm.init_params(TINY, jax.random.PRNGKey(1), OBS_SIZE, ACTION_SIZE)
+    obs = jax.random.normal(jax.random.PRNGKey(2), (3, OBS_SIZE)) * 10
+    z = wm.encode(TINY, params, obs)
+    z_next = wm.next_latent(TINY, params, z, jnp.ones((3, ACTION_SIZE)))
+    for latent in (z, z_next):
+        np.testing.assert_allclose(latent.reshape(3, -1, TINY.simnorm_dim).sum(-1), 1.0,
+                                   rtol=1e-5)
+
+
+def test_two_hot_round_trips_and_is_a_distribution():
+    config = tdmpc2.get_config("paper")
+    x = jnp.array([-150.0, -37.2, -1.0, -0.31, 0.0, 0.002, 0.7, 5.5, 900.0])
+    encoded = wm.two_hot(config, x)
+    np.testing.assert_allclose(encoded.sum(-1), 1.0, rtol=1e-6)
+    assert bool(jnp.all(encoded >= 0)) and int((encoded > 0).sum(-1).max()) <= 2
+    decoded = wm.symexp(jnp.sum(encoded * wm.bin_centres(config), axis=-1))
+    np.testing.assert_allclose(decoded, x, rtol=1e-4, atol=1e-5)
+    # Beyond the support [-10, 10] in symlog space the value is clipped.
+    big = wm.symexp(jnp.sum(wm.two_hot(config, jnp.array(1e6)) * wm.bin_centres(config)))
+    np.testing.assert_allclose(big, wm.symexp(10.0), rtol=1e-4)
+    # Logits that are the log of the encoding predict the value back.
+    np.testing.assert_allclose(wm.two_hot_inv(config, jnp.log(encoded + 1e-30)), x, rtol=1e-3,
+                               atol=1e-4)
+
+
+def test_minimising_the_soft_cross_entropy_predicts_the_target():
+    grad = jax.jit(jax.grad(lambda logits: wm.soft_cross_entropy(TINY, logits, -1.3)))
+    logits = jnp.zeros(TINY.num_bins)
+    for _ in range(300):
+        logits = logits - 2.0 * grad(logits)
+    np.testing.assert_allclose(wm.two_hot_inv(TINY, logits), -1.3, rtol=0.02)
+
+
+def test_policy_prior_log_prob_is_finite_where_tanh_saturates():
+    params = wm.init_params(TINY, jax.random.PRNGKey(3), OBS_SIZE, ACTION_SIZE)
+    last = params["policy"]["out"]
+    params["policy"]["out"] = {**last, "b": jnp.array([40.0, -40.0, 3.0, 3.0])}
+    z = wm.encode(TINY, params, jnp.zeros((4, OBS_SIZE)))
+    sample = wm.policy_prior(TINY, params["policy"], z, jax.random.PRNGKey(4))
+    assert bool(jnp.all(jnp.isfinite(sample.log_prob)))
+    np.testing.assert_allclose(jnp.abs(sample.mean_action), 1.0)
+
+
+def fixed_model(best_action):
+    """A hand-made model: latent = observation, still dynamics, reward -|a - best|^2, no value."""
+    best = jnp.asarray(best_action)
+    return wm.ModelFunctions(
+        encode=lambda p, obs: obs,
+        next=lambda p, z, a: z,
+        reward=lambda p, z, a: -jnp.sum(jnp.square(a - best), axis=-1),
+        prior_action=lambda p, z, key: jax.random.uniform(key, z.shape[:-1] + (2,), z.dtype,
+                                                          -1.0, 1.0),
+        value=lambda p, z, a, key: jnp.zeros(z.shape[:-1], z.dtype))
+
+
+def test_planner_finds_the_maximiser_of_a_known_reward():
+    config = TINY.replace(num_samples=256, num_elites=32, num_pi_trajs=8, iterations=6)
+    best = jnp.array([0.35, -0.6])
+    act = jax.jit(lambda key: plan(config, fixed_model(best), None, jnp.zeros(4),
+                                   initial_mean(config), key, explore=False))
+    for seed in range(3):
+        action, mean = act(jax.random.PRNGKey(seed))
+        np.testing.assert_allclose(action, best, atol=0.06)
+        np.testing.assert_allclose(mean, jnp.broadcast_to(best, mean.shape), atol=0.03)
+
+
+def test_planner_explores_in_training_only_and_stays_in_bounds():
+    config = TINY
+    model = fixed_model(jnp.array([0.99, -0.99]))
+    args = (None, jnp.zeros(4), initial_mean(config), jax.random.PRNGKey(5))
+    quiet = plan(config, model, *args, explore=False)[0]
+    noisy = plan(config, model, *args, explore=True)[0]
+    assert not np.allclose(quiet, noisy)
+    assert bool(jnp.all(jnp.abs(noisy) <= 1.0))
+
+
+def test_planner_warm_starts_from_the_shifted_mean():
+    """One iteration on a flat reward with all samples elite leaves the mean near the warm start."""
+    config = TINY.replace(num_samples=4096, num_elites=4096, num_pi_trajs=0, iterations=1,
+                          temperature=0.0, max_std=0.05)
+    flat = fixed_model(jnp.zeros(2))._replace(reward=lambda p, z, a: jnp.zeros(a.shape[:-1]))
+    previous = jnp.array([[9.0, 9.0], [0.5, -0.2], [0.1, 0.3]])
+    _, mean = plan(config, flat, None, jnp.zeros(4), previous, jax.random.PRNGKey(6), False)
+    np.testing.assert_allclose(mean, [[0.5, -0.2], [0.1, 0.3], [0.0, 0.0]], atol=0.01)
+
+
+def test_replay_buffer_masks_steps_after_an_episode_end_and_wraps():
+    buffer = ReplayBuffer.create(8, jnp.float32)
+    for i in range(11):  # wraps: holds transitions 3..10
+        obs = jnp.full((OBS_SIZE,), float(i))
+        buffer = buffer.add(obs, jnp.zeros(2), float(i), obs + 0.5, i == 5)
+    batch = buffer.sample(jax.random.PRNGKey(0), 256, 3)
+    first = batch.obs[0, :, 0]
+    assert float(first.min()) >= 3 and float(first.max()) <= 8  # windows inside 3..10
+    np.testing.assert_allclose(batch.reward, first[None] + jnp.arange(3)[:, None])
+    np.testing.assert_allclose(batch.obs[1:, :, 0], batch.reward + 0.5)
+    # A window that starts at 4 crosses the end of episode at 5: its step 2 is masked.
+    starts_at_4 = first == 4
+    assert bool(starts_at_4.any())
+    np.testing.assert_array_equal(batch.mask[:, starts_at_4].T,
+                                  np.tile([1.0, 1.0, 0.0], (int(starts_at_4.sum()), 1)))
+
+
+def test_bad_settings_are_rejected_with_the_allowed_values():
+    with pytest.raises(ValueError, match="preset 'huge'"):
+        tdmpc2.get_config("huge")
+    with pytest.raises(ValueError, match="variant 'fancy'"):
+        tdmpc2.get_config("tiny", "fancy")
+    with pytest.raises(ValueError, match="unknown TD-MPC2 settings"):
+        tdmpc2.get_config("tiny", latent=3)
+    with pytest.raises(ValueError, match="num_elites"):
+        tdmpc2.get_config("tiny", num_elites=1000)
+
+
+def test_variants_change_what_they_should():
+    params = make_params("nominal")
+    assert tdmpc2.get_config("tiny", "caps").caps_coef == 0.05
+    np.testing.assert_allclose(tdmpc2.train_params_for("avp", params).reward_clips,
+                               [0.25, 0.25, 0.5])
+    assert tdmpc2.train_params_for("caps", params) is params
+
+
+# ---------------------------------------------------------------- training (one shared budget)
+
+# Seed steps, the burst and a few planned steps.
+TRAIN_CONFIG = TINY.replace(total_steps=505, seed_steps=500, buffer_size=4000)
+
+
+@pytest.fixture(scope="module")
+def env_params():
+    return make_params("nominal")
+
+
+@pytest.fixture(scope="module")
+def seeds_trained_together(env_params):
+    """Two seeds vmapped, run by the host loop in uneven chunks (300, then the rest)."""
+    keys = jax.random.split(jax.random.PRNGKey(42), 2)
+    state, history = tdmpc2.train_seeds(TRAIN_CONFIG, env_params, keys, chunk_steps=300,
+                                        progress=None)
+    return keys, state, history
+
+
+@pytest.fixture(scope="module")
+def train_alone(env_params):
+    return jax.jit(tdmpc2.make_train(TRAIN_CONFIG, env_params))
+
+
+def assert_trees_close(a, b, **tolerance):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), **tolerance)
+
+
+def test_host_loop_reports_every_chunk(seeds_trained_together):
+    _, state, history = seeds_trained_together
+    assert [h["phase"] for h in history] == ["seed", "seed", "burst", "burst", "online"]
+    assert [h["steps"] for h in history] == [300, 500, 300, 500, 505]
+    assert int(state.buffer.count[0]) == TRAIN_CONFIG.total_steps
+    assert all(np.isfinite(h["model_loss"]) for h in history if "model_loss" in h)
+
+
+def test_chunks_do_not_change_the_result(seeds_trained_together, env_params):
+    online = tdmpc2.compiled_phases(TRAIN_CONFIG).online
+    state = seeds_trained_together[1]
+    in_one, _ = online(jax.tree.map(jnp.copy, state), env_params, 12)
+    in_two, _ = online(jax.tree.map(jnp.copy, state), env_params, 5)
+    in_two, _ = online(in_two, env_params, 7)
+    assert_trees_close(in_one, in_two, rtol=0, atol=0)
+
+
+def test_same_key_gives_the_same_result(train_alone, seeds_trained_together):
+    keys = seeds_trained_together[0]
+    first, _ = train_alone(keys[0])
+    again, _ = train_alone(keys[0])
+    assert_trees_close(first, again, rtol=0, atol=0)
+    other, _ = train_alone(keys[1])
+    assert not np.allclose(first.buffer.obs, other.buffer.obs)
+
+
+def test_vmapped_seeds_equal_seeds_trained_alone(train_alone, seeds_trained_together):
+    """Equal up to float rounding: vectorised arithmetic rounds a little differently on CPU,
+    and over long runs the planner's discrete choices (top-k, the elite draw) amplify that, so
+    the budget here is the seed steps, the burst and a few planned steps."""
+    keys, together, _ = seeds_trained_together
+    for i in range(2):
+        alone, _ = train_alone(keys[i])
+        seed_i = jax.tree.map(lambda x: x[i], together)
+        assert_trees_close(alone.buffer.obs, seed_i.buffer.obs, rtol=1e-3, atol=1e-4)
+        assert_trees_close(alone.params, seed_i.params, rtol=1e-2, atol=1e-4)
+
+
+def test_training_teaches_the_reward_head_the_task_reward(seeds_trained_together, env_params):
+    """On fresh random-action transitions, the trained reward head's error falls far below the
+    untrained one's (zero output layer: it predicts 0).
+
+    The full agent does not beat the untrained one on a budget this short: this environment's
+    reward r_t does not depend on a_t at all (the action acts from the next frame), so the
+    planner's choices hinge on small learned differences that need far more data (see
+    docs/tdmpc2.md)."""
+    keys, state, _ = seeds_trained_together
+    env = AttitudeEnv()
+
+    def transitions(key):
+        obs, env_state = env.reset(key, env_params)
+
+        def step(carry, k):
+            obs, env_state = carry
+            action = jax.random.uniform(k, (2,), minval=-1.0, maxval=1.0)
+            next_obs, env_state, reward, *_ = env.step(k, env_state, action, env_params)
+            return (next_obs, env_state), (obs, action, reward)
+
+        return jax.lax.scan(step, (obs, env_state), jax.random.split(key, 300))[1]
+
+    obs, action, reward = jax.jit(transitions)(jax.random.PRNGKey(7))
+
+    def reward_error(params):
+        z = wm.encode(TRAIN_CONFIG, params, obs)
+        predicted = wm.two_hot_inv(TRAIN_CONFIG, wm.reward_logits(params, z, action))
+        return float(jnp.mean(jnp.abs(predicted - reward)))
+
+    untrained = tdmpc2.compiled_phases(TRAIN_CONFIG).init(keys, env_params).params
+    for i in range(2):
+        before = reward_error(jax.tree.map(lambda x: x[i], untrained))
+        after = reward_error(jax.tree.map(lambda x: x[i], state.params))
+        np.testing.assert_allclose(before, float(jnp.mean(jnp.abs(reward))), rtol=1e-5)
+        assert after < 0.5 * before, (before, after)

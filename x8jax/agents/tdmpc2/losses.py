@@ -1,0 +1,102 @@
+"""TD-MPC2's two losses on a batch of H-step subsequences.
+
+World model (encoder, dynamics, reward, Q heads): from z_0 = enc(o_0) roll z_{t+1} = dyn(z_t,
+a_t) and regress, weighted by rho^t and divided by H: consistency of z_{t+1} with enc(o_{t+1})
+(no gradient), reward two-hot cross-entropy, and for every Q head the cross-entropy against
+r_t + gamma min(two random target heads)(next_z_t, pi(next_z_t)); total = 20 consistency +
+0.1 reward + 0.1 value / num_q.
+
+Policy prior: on the rolled latents (no gradient), maximise entropy_coef H(pi) + Q/S, where Q is
+the mean of two random heads and S the running 5-95 percentile range of Q at t = 0 (at least 1);
+CAPS optionally adds caps_coef times the mean squared change of the prior's deterministic action
+between consecutive latents (``mask`` (H, B) marks the pairs inside one episode).
+
+Steps after an episode boundary inside a subsequence carry ``mask`` 0 and drop out of the
+world-model loss.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from x8jax.agents.tdmpc2 import world_model as wm
+from x8jax.agents.tdmpc2.config import TDMPC2Config
+
+
+class Batch(NamedTuple):
+    obs: jnp.ndarray  # (H + 1, B, obs): o_0 and the true next observation of each step
+    action: jnp.ndarray  # (H, B, A)
+    reward: jnp.ndarray  # (H, B)
+    mask: jnp.ndarray  # (H, B) 1 while the step belongs to the episode of step 0
+
+
+def rho_weights(config: TDMPC2Config, length: int, dtype):
+    return jnp.power(jnp.asarray(config.rho, dtype), jnp.arange(length, dtype=dtype))
+
+
+def td_targets(config: TDMPC2Config, params, target_q, next_z, reward, key):
+    """r + gamma min(two random target heads)(next_z, a ~ pi(next_z)); episodes never terminate."""
+    k_pi, k_heads = jax.random.split(key)
+    action = wm.policy_prior(config, params["policy"], next_z, k_pi).action
+    return reward + config.discount * wm.q_pair(config, target_q, next_z, action, k_heads).min(0)
+
+
+def world_model_loss(model_params, policy_params, target_q, batch: Batch, config: TDMPC2Config,
+                     key):
+    """(total, (latents (H + 1, B, L), per-term losses)) of the world model's parameters."""
+    k_td, k_dropout = jax.random.split(key)
+    params = {**model_params, "policy": policy_params}
+    horizon, dtype = batch.action.shape[0], batch.reward.dtype
+    rho = rho_weights(config, horizon, dtype)
+    next_z = jax.lax.stop_gradient(wm.encode(config, params, batch.obs[1:]))
+    td = jax.lax.stop_gradient(td_targets(config, params, target_q, next_z, batch.reward, k_td))
+
+    latents = [wm.encode(config, params, batch.obs[0])]
+    for t in range(horizon):  # unrolled: H is small, and it compiles faster than a scan
+        latents.append(wm.next_latent(config, params, latents[-1], batch.action[t]))
+    latents = jnp.stack(latents)
+    rolled = latents[1:]
+
+    def weighted(per_step):  # (H, B) -> sum_t rho^t mean_b(mask * loss)
+        return jnp.sum(rho * jnp.mean(batch.mask * per_step, axis=-1))
+
+    consistency = weighted(jnp.mean(jnp.square(rolled - next_z), axis=-1)) / horizon
+    reward_ce = wm.soft_cross_entropy(
+        config, wm.reward_logits(params, latents[:-1], batch.action), batch.reward)
+    reward_loss = weighted(reward_ce) / horizon
+    q_logits = wm.q_logits_all(params["q"], latents[:-1], batch.action, config.q_dropout,
+                               k_dropout)
+    value_ce = wm.soft_cross_entropy(config, q_logits, td[None]).sum(axis=0)
+    value_loss = weighted(value_ce) / (horizon * config.num_q)
+    total = (config.consistency_coef * consistency + config.reward_coef * reward_loss
+             + config.value_coef * value_loss)
+    terms = {"consistency": consistency, "reward_loss": reward_loss, "value_loss": value_loss}
+    return total, (latents, terms)
+
+
+def percentile_range(values):
+    low, high = jnp.percentile(values, jnp.array([5.0, 95.0], values.dtype))
+    return high - low
+
+
+def policy_loss(policy_params, q_params, latents, mask, scale, config: TDMPC2Config, key):
+    """(loss, (new running scale, per-term values)) of the policy prior's parameters."""
+    k_pi, k_heads, k_dropout = jax.random.split(key, 3)
+    latents = jax.lax.stop_gradient(latents)
+    q_params = jax.lax.stop_gradient(q_params)
+    prior = wm.policy_prior(config, policy_params, latents, k_pi)
+    q = wm.q_pair(config, q_params, latents, prior.action, k_heads, k_dropout).mean(axis=0)
+    new_scale = scale + config.tau * (jax.lax.stop_gradient(percentile_range(q[0])) - scale)
+    objective = config.entropy_coef * -prior.log_prob + q / jnp.maximum(new_scale, 1.0)
+    rho = rho_weights(config, latents.shape[0], latents.dtype)
+    loss = jnp.mean(rho * -objective.mean(axis=-1))
+    change = jnp.square(prior.mean_action[1:] - prior.mean_action[:-1]).mean(axis=-1)
+    smoothness = jnp.mean(mask * change)  # pairs across an episode boundary count as 0
+    if config.caps_coef > 0:
+        loss = loss + config.caps_coef * smoothness
+    terms = {"pi_loss": loss, "entropy": -prior.log_prob.mean(), "q_scale": new_scale,
+             "prior_smoothness": smoothness}
+    return loss, (new_scale, terms)

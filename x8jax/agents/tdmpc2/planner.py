@@ -1,0 +1,113 @@
+"""MPPI over the learned latent model, and the policies the evaluation flies.
+
+Each call (one observation): encode it; roll ``num_pi_trajs`` action sequences of the policy
+prior through the dynamics; start from the previous call's mean shifted one step (zero at an
+episode start) and std ``max_std``; then ``iterations`` times: sample the remaining sequences
+around the mean, clamp to [-1, 1], put the prior's sequences in front, score each sequence by
+sum_t gamma^t R(z_t, a_t) + gamma^H Q(z_H, pi(z_H)), keep the top ``num_elites``, weight them by
+exp(temperature (v - max v)) and refit mean and std (std clamped to [min_std, max_std]). The
+action is the first step of one elite drawn with the weights, plus std[0] N(0, 1) noise when
+training, clamped. The final mean is returned for the next call's warm start.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from x8jax.agents.tdmpc2.config import TDMPC2Config
+from x8jax.agents.tdmpc2.world_model import ModelFunctions, encode, model_functions, policy_prior
+from x8jax.env import ACTION_SIZE
+from x8jax.policies import Policy
+
+
+def sequence_values(config: TDMPC2Config, model: ModelFunctions, params, z, actions, key):
+    """Discounted model return of each (n, H, A) action sequence from latent z, plus the value."""
+    k_prior, k_value = jax.random.split(key)
+    latents = jnp.broadcast_to(z, (actions.shape[0],) + z.shape)
+    value, discount = jnp.zeros(actions.shape[:1], z.dtype), 1.0
+    for t in range(config.horizon):
+        value = value + discount * model.reward(params, latents, actions[:, t])
+        latents = model.next(params, latents, actions[:, t])
+        discount = discount * config.discount
+    final_action = model.prior_action(params, latents, k_prior)
+    return value + discount * model.value(params, latents, final_action, k_value)
+
+
+def prior_sequences(config: TDMPC2Config, model: ModelFunctions, params, z, key):
+    """(num_pi_trajs, H, A) action sequences of the policy prior rolled through the dynamics."""
+    latents = jnp.broadcast_to(z, (config.num_pi_trajs,) + z.shape)
+    actions = []
+    for t, k in enumerate(jax.random.split(key, config.horizon)):
+        actions.append(model.prior_action(params, latents, k))
+        if t < config.horizon - 1:
+            latents = model.next(params, latents, actions[-1])
+    return jnp.stack(actions, axis=1)
+
+
+def plan(config: TDMPC2Config, model: ModelFunctions, params, obs, previous_mean, key,
+         explore: bool):
+    """(action (A,), mean (H, A)) for one observation; ``explore`` adds the training noise."""
+    k_prior, k_iterations, k_choice, k_noise = jax.random.split(key, 4)
+    z = model.encode(params, obs)
+    dtype = z.dtype
+    num_random = config.num_samples - config.num_pi_trajs
+    prior_actions = prior_sequences(config, model, params, z, k_prior)
+    mean = jnp.concatenate([previous_mean[1:], jnp.zeros_like(previous_mean[:1])]).astype(dtype)
+    std = jnp.full_like(mean, config.max_std)
+
+    def iteration(carry, k):
+        mean, std, _, _ = carry
+        k_sample, k_value = jax.random.split(k)
+        noise = jax.random.normal(k_sample, (num_random,) + mean.shape, dtype)
+        actions = jnp.concatenate([prior_actions, jnp.clip(mean + std * noise, -1.0, 1.0)])
+        values = jnp.nan_to_num(sequence_values(config, model, params, z, actions, k_value))
+        elite_values, elite_index = jax.lax.top_k(values, config.num_elites)
+        elites = actions[elite_index]
+        score = jnp.exp(config.temperature * (elite_values - elite_values[0]))
+        score = score / score.sum()
+        mean = jnp.einsum("e,eha->ha", score, elites)
+        std = jnp.sqrt(jnp.einsum("e,eha->ha", score, jnp.square(elites - mean)))
+        return (mean, std.clip(config.min_std, config.max_std), score, elites), None
+
+    elites0 = jnp.zeros((config.num_elites,) + mean.shape, dtype)
+    score0 = jnp.zeros((config.num_elites,), dtype)
+    (mean, std, score, elites), _ = jax.lax.scan(
+        iteration, (mean, std, score0, elites0), jax.random.split(k_iterations, config.iterations))
+    chosen = jax.random.categorical(k_choice, jnp.log(score))
+    action = elites[chosen, 0]
+    if explore:
+        action = action + std[0] * jax.random.normal(k_noise, action.shape, dtype)
+    return jnp.clip(action, -1.0, 1.0), mean
+
+
+def initial_mean(config: TDMPC2Config, dtype=None):
+    """The planner's mean at an episode start (H, A) zeros; it is the planner policy's state."""
+    return jnp.zeros((config.horizon, ACTION_SIZE), jnp.zeros(()).dtype if dtype is None else dtype)
+
+
+@functools.lru_cache(maxsize=None)
+def planner_policy(config: TDMPC2Config) -> Policy:
+    """The planner in evaluation mode (no exploration noise) as a `Policy`; params = the model's.
+
+    The policy state is the planner's mean, carried from step to step. Cached per config so the
+    evaluation's compiled rollout is reused.
+    """
+    model = model_functions(config)
+
+    def act(params, mean, obs, key):
+        return plan(config, model, params, obs, mean, key, explore=False)
+
+    return Policy(init=lambda key: initial_mean(config), act=act)
+
+
+@functools.lru_cache(maxsize=None)
+def prior_policy(config: TDMPC2Config) -> Policy:
+    """The policy prior alone, acting tanh(mean(enc(obs))): to measure what CAPS changes."""
+    def act(params, policy_state, obs, key):
+        z = encode(config, params, obs)
+        return policy_prior(config, params["policy"], z, key).mean_action, policy_state
+
+    return Policy(init=lambda key: (), act=act)
