@@ -8,10 +8,13 @@ its controller here.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import os
 from typing import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from x8jax import PID, PIDGains
 
@@ -67,8 +70,57 @@ def build_tdmpc2(variant, preset, train_params, seeds, progress):
     return tdmpc2.planner_policy(config), state.params, extras
 
 
+# PPO and SAC: the sweep's preset names are the configs' presets. The paper's seed numbers
+# name the first five models' PRNG keys (another framework's random streams cannot be matched).
+MODEL_FREE_SEEDS = (1, 2164, 2989, 4508, 6930)
+POLICY_DIR = os.environ.get("X8JAX_POLICY_DIR", os.path.join("results", "policies"))
+
+
+def model_free_seed(i: int) -> int:
+    return MODEL_FREE_SEEDS[i] if i < len(MODEL_FREE_SEEDS) else 10_000 + i
+
+
+def build_model_free(algo, variant, preset, train_params, seeds, progress):
+    """PPO or SAC trained on ``seeds`` seeds in one program: caps sets lambda 0.05, avp trains
+    on the AVP reward with the paper's clips for the agent. The trained policies are saved
+    (with their config) under POLICY_DIR; extras record budget, time and throughput."""
+    from x8jax.agents import checkpoint, ppo, sac
+    from x8jax.agents.common import run_training
+    from x8jax.scenarios import AVP_CLIPS, AVP_CLIPS_PPO
+
+    module, config_type, clips = {"ppo": (ppo, ppo.PPOConfig, AVP_CLIPS_PPO),
+                                  "sac": (sac, sac.SACConfig, AVP_CLIPS)}[algo]
+    config = config_type.preset(preset, **({"caps_lambda": 0.05} if variant == "caps" else {}))
+    if variant == "avp":
+        train_params = train_params.replace(
+            reward_clips=jnp.asarray(clips, train_params.reward_clips.dtype))
+    seed_values = [model_free_seed(i) for i in range(seeds)]
+    trainer = module.make_trainer(config, train_params)
+    progress(f"  {algo}/{variant}: preset {preset}, "
+             f"{trainer.env_steps_init + trainer.num_iterations * trainer.env_steps_per_iteration:,}"
+             f" env steps x {seeds} seed(s) in one program")
+    result, timing = run_training(trainer, jnp.stack([jax.random.PRNGKey(s) for s in seed_values]),
+                                  progress=progress, label=f"  {algo}/{variant}")
+    returns = np.asarray(result["metrics"]["episode_return"])
+    extras = {"train_seeds": seed_values, "train_env_steps": timing["env_steps_per_model"],
+              "train_seconds": timing["train_seconds"],
+              "train_env_steps_per_s": timing["env_steps_per_s"],
+              "train_reward_clips": np.asarray(train_params.reward_clips).tolist(),
+              "final_train_return": float(np.nanmean(returns[:, -5:]))}
+    path = os.path.join(POLICY_DIR, f"{algo}-{variant}-{preset}-{seeds}seeds")
+    checkpoint.save_policy(path, algo, config, result["policy_params"],
+                           {"variant": variant, **extras})
+    progress(f"  {algo}/{variant}: trained in {timing['train_seconds']:.0f} s "
+             f"({timing['env_steps_per_s']:,.0f} env-steps/s), saved to {path}")
+    return module.POLICY, result["policy_params"], {**extras, "policy_path": path}
+
+
 CONTROLLERS = {
     "pid": Controller("pid", ("base",), trained=False, build=build_pid),
+    "ppo": Controller("ppo", ("base", "caps", "avp"), trained=True,
+                      build=functools.partial(build_model_free, "ppo")),
+    "sac": Controller("sac", ("base", "caps", "avp"), trained=True,
+                      build=functools.partial(build_model_free, "sac")),
     "tdmpc2": Controller("tdmpc2", ("base", "avp", "caps"), trained=True, build=build_tdmpc2),
 }
 

@@ -1,0 +1,6 @@
+"""Model-free agents in pure JAX: PPO and SAC (with CAPS), each ``make_train(config, env_params)
+-> train(key, hyper=None)``, trained for all seeds at once with ``jax.jit(jax.vmap(train))``.
+
+Modules: `ppo`, `sac`; shared pieces in `networks`, `normalization`, `replay`, `common`;
+`checkpoint` saves and loads trained policies with their config.
+"""

@@ -1,0 +1,65 @@
+"""Trained policies saved with their config, to be evaluated again without retraining.
+
+Format: a directory holding
+
+* ``policy.json`` -- ``{"format": "x8jax-policy", "version": 1, "algorithm": "ppo" | "sac",
+  "config": <the config's to_dict()>, "metadata": {...}}``;
+* ``params.msgpack`` -- the policy parameters of every trained model (leading model axis), a
+  nested dict of arrays written by `flax.serialization.msgpack_serialize`.
+
+``load_policy(path)`` gives back the `Policy`, the parameter batch and the config, ready for
+`x8jax.evaluate.evaluate_policy`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import serialization
+
+from x8jax.agents import ppo, sac
+from x8jax.policies import Policy
+
+FORMAT, VERSION = "x8jax-policy", 1
+ALGORITHMS = {"ppo": (ppo.POLICY, ppo.PPOConfig), "sac": (sac.POLICY, sac.SACConfig)}
+
+
+class SavedPolicy(NamedTuple):
+    policy: Policy
+    params: Any  # leading model axis
+    config: Any
+    metadata: dict
+
+
+def save_policy(path: str, algorithm: str, config, params_batch, metadata: dict | None = None):
+    """Write ``params_batch`` and ``config`` (and JSON-able ``metadata``) under ``path``."""
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {sorted(ALGORITHMS)}")
+    os.makedirs(path, exist_ok=True)
+    with open(os.path.join(path, "params.msgpack"), "wb") as f:
+        f.write(serialization.msgpack_serialize(jax.device_get(params_batch)))
+    header = {"format": FORMAT, "version": VERSION, "algorithm": algorithm,
+              "config": config.to_dict(), "metadata": metadata or {}}
+    with open(os.path.join(path, "policy.json"), "w") as f:
+        json.dump(header, f, indent=1)
+    return path
+
+
+def load_policy(path: str) -> SavedPolicy:
+    """Read a directory written by `save_policy`."""
+    header_path = os.path.join(path, "policy.json")
+    if not os.path.exists(header_path):
+        raise ValueError(f"{path!r} holds no saved policy (no policy.json)")
+    with open(header_path) as f:
+        header = json.load(f)
+    if header.get("format") != FORMAT or header.get("version") != VERSION:
+        raise ValueError(f"{header_path} is not an {FORMAT} v{VERSION} file")
+    policy, config_type = ALGORITHMS[header["algorithm"]]
+    with open(os.path.join(path, "params.msgpack"), "rb") as f:
+        params = jax.tree.map(jnp.asarray, serialization.msgpack_restore(f.read()))
+    return SavedPolicy(policy, params, config_type.from_dict(header["config"]),
+                       header["metadata"])

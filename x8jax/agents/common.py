@@ -1,0 +1,258 @@
+"""What PPO and SAC share: the trainer shape, `train` built from it, the chunked host loop with
+progress, the periodic evaluation, episode statistics and the preset machinery of the configs.
+
+A `Trainer` splits one training run into ``num_iterations`` equal iterations (a PPO update with its
+rollout; a block of SAC steps with their updates). ``train(key, hyper)`` is ``init`` followed by
+a `lax.scan` of ``update`` over the iteration index: one compiled program, vmappable over keys and
+hyperparameters. `run_training` runs the same two functions from a host loop, one iteration per
+call, to print progress; as the iteration's randomness lives in the state, the results are the
+same.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from x8jax.env import EnvParams
+from x8jax.evaluate import episode_metrics, rollout_targets, summarize_episodes
+from x8jax.policies import Policy
+from x8jax.targets import targets_rad
+
+
+class Trainer(NamedTuple):
+    """One algorithm bound to a config and environment settings."""
+
+    init: Callable  # (key, hyper) -> (state, untrained evaluation dict)
+    update: Callable  # (state, iteration index) -> (state, metrics dict)
+    policy_params: Callable  # state -> parameters of `policy`
+    policy: Policy
+    num_iterations: int
+    env_steps_per_iteration: int  # per seed; init's random steps are counted in env_steps_init
+    env_steps_init: int
+    default_hyper: Any
+
+
+def train_from(trainer: Trainer) -> Callable:
+    """``train(key, hyper=None) -> {"policy_params", "metrics", "eval_untrained"}``, one program.
+
+    ``metrics`` holds one entry per iteration (learning curves; the periodic evaluation's
+    ``eval_rmse`` / ``eval_fluct`` are NaN on iterations without an evaluation).
+    """
+    def train(key, hyper=None):
+        hyper = trainer.default_hyper if hyper is None else hyper
+        state, eval_untrained = trainer.init(key, hyper)
+        state, metrics = jax.lax.scan(trainer.update, state,
+                                      jnp.arange(trainer.num_iterations, dtype=jnp.int32))
+        return {"policy_params": trainer.policy_params(state), "metrics": metrics,
+                "eval_untrained": eval_untrained}
+    return train
+
+
+def stack_trees(trees):
+    """Stack same-shaped pytrees along a new leading axis (hyperparameters per trained model)."""
+    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
+
+
+def broadcast_hyper(hyper, n: int):
+    """``hyper`` repeated for ``n`` models (a leading axis on every field)."""
+    return jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x)), hyper)
+
+
+def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None = print,
+                 label: str = "train", print_every_s: float = 15.0):
+    """Train every (key, hyper) pair at once from a host loop with progress lines.
+
+    ``keys`` (n, 2); ``hyper`` a batch with leading axis n, or None for the config's values.
+    Returns ``(result, timing)``: ``result`` as ``jax.vmap(train)(keys, hyper)``; ``timing`` with
+    the seconds spent and the aggregate env-steps/s after the first (compiling) iteration.
+    """
+    n = keys.shape[0]
+    hyper = broadcast_hyper(trainer.default_hyper, n) if hyper is None else hyper
+    init = jax.jit(jax.vmap(trainer.init))
+    update = jax.jit(jax.vmap(trainer.update, in_axes=(0, None)), donate_argnums=0)
+    say = progress or (lambda *_: None)
+    start = time.time()
+    state, eval_untrained = init(keys, hyper)
+    jax.block_until_ready(state)
+    init_s = time.time() - start
+    metrics, last_print, first_done, steady_start = [], start, None, None
+    for i in range(trainer.num_iterations):
+        state, m = update(state, jnp.asarray(i, jnp.int32))
+        metrics.append(m)
+        now = time.time()
+        if first_done is None:
+            jax.block_until_ready(m)
+            now = first_done = steady_start = time.time()
+        if now - last_print >= print_every_s or i == trainer.num_iterations - 1:
+            m_host = jax.device_get(m)
+            now = time.time()
+            steps = trainer.env_steps_init + (i + 1) * trainer.env_steps_per_iteration
+            rate = (i * trainer.env_steps_per_iteration * n / (now - steady_start)
+                    if i > 0 else float("nan"))
+            say(f"{label}: iteration {i + 1}/{trainer.num_iterations}, {steps:,} env steps x "
+                f"{n} model(s), {rate:,.0f} env-steps/s, {now - start:.0f} s elapsed"
+                + _latest_text(m_host))
+            last_print = now
+    jax.block_until_ready(state)
+    end = time.time()
+    steady_steps = (trainer.num_iterations - 1) * trainer.env_steps_per_iteration * n
+    timing = {"train_seconds": end - start, "init_seconds": init_s,
+              "first_iteration_seconds": first_done - start - init_s,
+              "env_steps_per_model": trainer.env_steps_init
+              + trainer.num_iterations * trainer.env_steps_per_iteration,
+              "env_steps_per_s": (steady_steps / (end - steady_start)
+                                  if trainer.num_iterations > 1 else float("nan"))}
+    metrics = jax.tree.map(lambda *xs: jnp.stack(xs, axis=1), *metrics)
+    result = {"policy_params": jax.vmap(trainer.policy_params)(state), "metrics": metrics,
+              "eval_untrained": eval_untrained}
+    return result, timing
+
+
+def _latest_text(m) -> str:
+    """The iteration's mean episode return and evaluation RMSE, where there are any."""
+    parts = []
+    for name, label, digits in (("episode_return", "return", 1), ("eval_rmse", "eval rmse", 4)):
+        values = np.asarray(m[name])
+        if not np.all(np.isnan(values)):
+            parts.append(f", {label} {np.nanmean(values):.{digits}f}")
+    return "".join(parts)
+
+
+def make_periodic_eval(policy: Policy, env_params: EnvParams, targets_per_set: int,
+                       num_steps: int) -> Callable:
+    """``evaluate(policy_params) -> {"eval_rmse", "eval_fluct"}``: deterministic episodes of
+    ``num_steps`` on the first ``targets_per_set`` easy and medium targets, cheap enough to run
+    inside training."""
+    targets = jnp.asarray(np.concatenate([targets_rad("easy")[:targets_per_set],
+                                          targets_rad("medium")[:targets_per_set]]),
+                          env_params.target_low.dtype)
+
+    def evaluate(policy_params):
+        traj = rollout_targets(policy, policy_params, env_params, targets, jax.random.PRNGKey(0),
+                               num_steps)
+        summary = summarize_episodes(episode_metrics(traj))
+        return {"eval_rmse": summary["rmse"], "eval_fluct": summary["fluct"]}
+    return evaluate
+
+
+def maybe_evaluate(evaluate: Callable, policy_params, index, every: int, last: int) -> dict:
+    """``evaluate`` after iterations every, 2 every, ... and the last one; NaN otherwise.
+
+    ``index`` is the iteration number, never batched across models, so this stays a real
+    branch under `vmap`."""
+    due = ((index + 1) % every == 0) | (index == last)
+    shapes = jax.eval_shape(evaluate, policy_params)
+    skip = lambda _: jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), shapes)
+    return jax.lax.cond(due, evaluate, skip, policy_params)
+
+
+@struct.dataclass
+class EpisodeStats:
+    """Undiscounted return and length of each environment's current episode (raw reward)."""
+
+    episode_return: jnp.ndarray
+    episode_length: jnp.ndarray
+
+    @classmethod
+    def create(cls, num_envs: int, dtype=None):
+        dtype = jnp.zeros(()).dtype if dtype is None else dtype
+        return cls(jnp.zeros((num_envs,), dtype), jnp.zeros((num_envs,), jnp.int32))
+
+    def step(self, reward, done):
+        """(new stats, returns of the episodes that just ended (0 elsewhere), their lengths)."""
+        ret, length = self.episode_return + reward, self.episode_length + 1
+        finished_ret, finished_len = jnp.where(done, ret, 0.0), jnp.where(done, length, 0)
+        return (EpisodeStats(jnp.where(done, 0.0, ret), jnp.where(done, 0, length)),
+                finished_ret, finished_len)
+
+
+def mean_finished(returns, lengths, done):
+    """Mean return and length of the episodes that ended in a batch of steps (NaN if none)."""
+    count = done.sum()
+    safe = jnp.maximum(count, 1)
+    nan = jnp.asarray(jnp.nan, returns.dtype)
+    return (jnp.where(count > 0, returns.sum() / safe, nan),
+            jnp.where(count > 0, lengths.sum() / safe, nan))
+
+
+def finite_obs(obs):
+    """Observations with non-finite entries (an airframe that left its bounds) set to 0, so a
+    bootstrap value or a replayed transition can never poison the networks with NaN."""
+    return jnp.where(jnp.isfinite(obs), obs, 0.0)
+
+
+def adam(learning_rate, eps: float, max_grad_norm=None):
+    """Adam with a (possibly traced, per-model) learning rate, optionally after global-norm
+    clipping; built the same way at every call so its state has one structure."""
+    parts = [] if max_grad_norm is None else [optax.clip_by_global_norm(max_grad_norm)]
+    return optax.chain(*parts, optax.scale_by_adam(eps=eps), optax.scale(-learning_rate))
+
+
+class PresetConfig:
+    """Mixin for frozen config dataclasses with a ``hyper`` field (the vmappable values).
+
+    ``Config.preset(name, **overrides)``: the class's ``PRESETS[name]`` settings, then
+    ``overrides``; names of ``hyper`` fields go into ``hyper``. ``to_dict`` / ``from_dict``
+    round-trip through JSON (saved with checkpoints).
+    """
+
+    PRESETS: dict = {}
+
+    @classmethod
+    def preset(cls, name: str = "paper", **overrides):
+        if name not in cls.PRESETS:
+            raise ValueError(f"unknown preset {name!r} for {cls.__name__}; choose one of "
+                             f"{sorted(cls.PRESETS)}")
+        return cls().replace(**{**cls.PRESETS[name], **overrides})
+
+    def replace(self, **changes):
+        hyper_type = type(self.hyper)
+        fields = {f.name for f in dataclasses.fields(self)}
+        hyper_fields = {f.name for f in dataclasses.fields(hyper_type)}
+        unknown = set(changes) - fields - hyper_fields
+        if unknown:
+            raise ValueError(f"unknown {type(self).__name__} settings {sorted(unknown)}; known: "
+                             f"{sorted(fields - {'hyper'})}, hyperparameters "
+                             f"{sorted(hyper_fields)}")
+        hyper_changes = {k: changes.pop(k) for k in list(changes) if k in hyper_fields}
+        hyper = changes.pop("hyper", self.hyper).replace(**hyper_changes)
+        config = dataclasses.replace(self, hyper=hyper, **changes)
+        config.validate()
+        return config
+
+    def validate(self) -> None:
+        """Raise ValueError on inconsistent settings (subclasses check their own)."""
+
+    def to_dict(self) -> dict:
+        out = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name == "hyper":
+                value = {h.name: np.asarray(getattr(value, h.name)).tolist()
+                         for h in dataclasses.fields(value)}
+            out[f.name] = list(value) if isinstance(value, tuple) else value
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict):
+        data = dict(data)
+        hyper = type(cls().hyper)(**data.pop("hyper", {}))
+        data = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return cls(hyper=hyper, **data)
+
+
+def check_positive(config, *names) -> None:
+    for name in names:
+        value = getattr(config, name)
+        if not (isinstance(value, int) and value >= 1):
+            raise ValueError(f"{type(config).__name__}.{name} must be a positive integer, "
+                             f"got {value!r}")
+

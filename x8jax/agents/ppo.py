@@ -1,0 +1,277 @@
+"""PPO as the paper ran it (CleanRL's continuous PPO), with CAPS as an option, in one program.
+
+One iteration = a rollout of ``num_steps`` steps in ``num_envs`` environments, GAE, then
+``update_epochs`` epochs of ``num_minibatches`` shuffled minibatches. The policy is a Gaussian
+with a state-independent log-std and **no tanh squashing**: the sample is clipped by the
+environment, its log-prob is that of the unclipped sample. Separate tanh actor and critic MLPs
+(orthogonal init). Rewards are normalised as gymnasium's ``NormalizeReward``
+(`x8jax.agents.normalization`). Truncated episodes bootstrap from the value of the episode's
+last observation (``info["final_obs"]``); only termination cuts the bootstrap. CAPS adds
+``caps_lambda * mean((mu(s_t) - mu(s_t+1))^2)`` to the loss, with ``s_t+1 = s_t`` at episode ends.
+AVP is a reward setting of the environment (``env_params.reward_clips``).
+
+``make_train(config, env_params) -> train(key, hyper=None)``; ``jax.jit(jax.vmap(train))(keys)``
+trains every seed at once, and a batch of `PPOHyper` values vmaps hyperparameters beside them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from x8jax.agents.common import (EpisodeStats, PresetConfig, Trainer, adam, check_positive,
+                                 finite_obs, make_periodic_eval, maybe_evaluate, mean_finished,
+                                 train_from)
+from x8jax.agents.networks import init_mlp, mlp, normal_entropy, normal_log_prob
+from x8jax.agents.normalization import RewardNormalizer
+from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
+from x8jax.policies import Policy, no_state
+
+
+@struct.dataclass
+class PPOHyper:
+    """Hyperparameters that may differ between models trained in one program (vmappable)."""
+
+    learning_rate: float = 3e-4  # Adam, linearly annealed to 0 over the updates
+    caps_lambda: float = 0.0  # CAPS temporal weight; the paper's CAPS variant uses 0.05
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    clip_coef: float = 0.2  # policy ratio and value clipping
+    max_grad_norm: float = 0.5
+    gamma: float = 0.99  # also the reward normaliser's discount
+    gae_lambda: float = 0.95
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig(PresetConfig):
+    """Sizes and switches (static). Defaults are the paper's; see `PRESETS`."""
+
+    num_envs: int = 6
+    num_steps: int = 2048  # per environment per update
+    total_timesteps: int = 750_000  # updates = total // (num_envs * num_steps)
+    num_minibatches: int = 32
+    update_epochs: int = 10
+    hidden: tuple = (64, 64)
+    anneal_lr: bool = True
+    normalize_reward: bool = True
+    return_reset_on_truncation: bool = False  # see x8jax.agents.normalization
+    eval_every: int = 10  # updates between periodic evaluations (and after the last)
+    eval_targets: int = 4  # per reference set (easy, medium)
+    eval_steps: int = 1000
+    hyper: PPOHyper = PPOHyper()
+
+    PRESETS = {
+        "paper": {},
+        # About a fifth of the paper's budget: a few minutes for 2 seeds on a 2-core CPU.
+        "quick": {"num_steps": 1024, "total_timesteps": 153_600, "eval_every": 5,
+                  "eval_steps": 500},
+    }
+
+    @property
+    def batch_size(self) -> int:
+        return self.num_envs * self.num_steps
+
+    @property
+    def num_updates(self) -> int:
+        return self.total_timesteps // self.batch_size
+
+    def validate(self) -> None:
+        check_positive(self, "num_envs", "num_steps", "total_timesteps", "num_minibatches",
+                       "update_epochs", "eval_every", "eval_targets", "eval_steps")
+        if self.batch_size % self.num_minibatches:
+            raise ValueError(f"num_envs * num_steps = {self.batch_size} must be divisible by "
+                             f"num_minibatches = {self.num_minibatches}")
+        if self.num_updates < 1:
+            raise ValueError(f"total_timesteps = {self.total_timesteps} is below one update of "
+                             f"num_envs * num_steps = {self.batch_size} steps")
+
+
+@struct.dataclass
+class PPOState:
+    params: dict  # {"actor": mlp, "log_std": (2,), "critic": mlp}
+    opt_state: optax.OptState
+    env_state: object
+    obs: jnp.ndarray  # (num_envs, 14)
+    normalizer: RewardNormalizer
+    episodes: EpisodeStats
+    key: jnp.ndarray
+    hyper: PPOHyper
+
+
+def ppo_act(actor_params, policy_state, obs, key):
+    """Deterministic action: the Gaussian mean, clipped to [-1, 1]."""
+    del key
+    return jnp.clip(mlp(actor_params, obs, "tanh"), -1.0, 1.0), policy_state
+
+
+POLICY = Policy(init=no_state, act=ppo_act)
+
+
+def init_params(key, config: PPOConfig) -> dict:
+    """CleanRL's initialisation: orthogonal, gain sqrt 2; actor head 0.01, critic head 1."""
+    k_actor, k_critic = jax.random.split(key)
+    hidden = tuple(config.hidden)
+    gains = (math.sqrt(2.0),) * len(hidden)
+    return {"actor": init_mlp(k_actor, (OBS_SIZE,) + hidden + (ACTION_SIZE,), "orthogonal",
+                              gains + (0.01,)),
+            "log_std": jnp.zeros((ACTION_SIZE,)),
+            "critic": init_mlp(k_critic, (OBS_SIZE,) + hidden + (1,), "orthogonal",
+                               gains + (1.0,))}
+
+
+def value(params, obs):
+    return mlp(params["critic"], obs, "tanh")[..., 0]
+
+
+def loss_fn(params, batch, hyper: PPOHyper):
+    """Clipped surrogate + clipped value loss - entropy bonus + CAPS temporal term."""
+    mean = mlp(params["actor"], batch["obs"], "tanh")
+    log_std = jnp.broadcast_to(params["log_std"], mean.shape)
+    log_ratio = normal_log_prob(batch["action"], mean, log_std) - batch["log_prob"]
+    ratio = jnp.exp(log_ratio)
+    adv = batch["advantage"]
+    adv = (adv - adv.mean()) / (adv.std(ddof=1) + 1e-8)
+    clip = hyper.clip_coef
+    pg_loss = jnp.maximum(-adv * ratio, -adv * jnp.clip(ratio, 1 - clip, 1 + clip)).mean()
+    new_value = value(params, batch["obs"])
+    clipped_value = batch["value"] + jnp.clip(new_value - batch["value"], -clip, clip)
+    v_loss = 0.5 * jnp.maximum((new_value - batch["return"]) ** 2,
+                               (clipped_value - batch["return"]) ** 2).mean()
+    entropy = normal_entropy(log_std).mean()
+    caps = jnp.mean((mean - mlp(params["actor"], batch["caps_next_obs"], "tanh")) ** 2)
+    total = pg_loss - hyper.ent_coef * entropy + hyper.vf_coef * v_loss + hyper.caps_lambda * caps
+    info = {"pg_loss": pg_loss, "v_loss": v_loss, "entropy": entropy, "caps_loss": caps,
+            "approx_kl": ((ratio - 1) - log_ratio).mean(),
+            "clip_fraction": (jnp.abs(ratio - 1) > clip).mean()}
+    return total, info
+
+
+def advantages_and_returns(traj: dict, last_value, hyper: PPOHyper):
+    """GAE over a (T, N) rollout. Where an episode ended, the next value is that of its final
+    observation (a truncation bootstraps), zeroed only on termination; the trace stops there."""
+    next_value = jnp.where(traj["done"], traj["final_value"],
+                           jnp.concatenate([traj["value"][1:], last_value[None]]))
+    not_terminal = 1.0 - traj["terminated"].astype(next_value.dtype)
+    delta = traj["reward"] + hyper.gamma * next_value * not_terminal - traj["value"]
+    carry_on = 1.0 - traj["done"].astype(delta.dtype)
+
+    def backward(following, x):
+        delta_t, carry_t = x
+        adv = delta_t + hyper.gamma * hyper.gae_lambda * carry_t * following
+        return adv, adv
+
+    _, adv = jax.lax.scan(backward, jnp.zeros_like(last_value), (delta, carry_on), reverse=True)
+    return adv, adv + traj["value"]
+
+
+def make_trainer(config: PPOConfig, env_params: EnvParams, env: AttitudeEnv = AttitudeEnv()):
+    config.validate()
+    num_updates = config.num_updates
+    periodic_eval = make_periodic_eval(POLICY, env_params, config.eval_targets, config.eval_steps)
+    step_envs = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+
+    def optimizer(hyper, learning_rate):
+        return adam(learning_rate, 1e-5, hyper.max_grad_norm)
+
+    def init(key, hyper: PPOHyper):
+        dtype = jnp.zeros(()).dtype
+        hyper = jax.tree.map(lambda x: jnp.asarray(x, dtype), hyper)
+        k_params, k_env, k_state = jax.random.split(key, 3)
+        params = init_params(k_params, config)
+        obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(
+            jax.random.split(k_env, config.num_envs), env_params)
+        state = PPOState(params=params,
+                         opt_state=optimizer(hyper, hyper.learning_rate).init(params),
+                         env_state=env_state, obs=obs,
+                         normalizer=RewardNormalizer.create(config.num_envs),
+                         episodes=EpisodeStats.create(config.num_envs), key=k_state, hyper=hyper)
+        return state, periodic_eval(params["actor"])
+
+    def rollout(state: PPOState, key):
+        params, hyper = state.params, state.hyper
+
+        def one_step(carry, step_key):
+            env_state, obs, normalizer, episodes = carry
+            k_act, k_env = jax.random.split(step_key)
+            mean = mlp(params["actor"], obs, "tanh")
+            log_std = jnp.broadcast_to(params["log_std"], mean.shape)
+            action = mean + jnp.exp(log_std) * jax.random.normal(k_act, mean.shape, mean.dtype)
+            next_obs, env_state, reward, terminated, truncated, info = step_envs(
+                jax.random.split(k_env, config.num_envs), env_state, action, env_params)
+            done = terminated | truncated
+            if config.normalize_reward:
+                reset = done if config.return_reset_on_truncation else terminated
+                normalizer, train_reward = normalizer.normalize(reward, reset, hyper.gamma)
+            else:
+                train_reward = reward
+            episodes, finished_return, finished_length = episodes.step(reward, done)
+            record = {"obs": obs, "action": action,
+                      "log_prob": normal_log_prob(action, mean, log_std),
+                      "value": value(params, obs), "reward": train_reward,
+                      "terminated": terminated, "done": done,
+                      "final_obs": finite_obs(info["final_obs"]),
+                      "finished_return": finished_return, "finished_length": finished_length}
+            return (env_state, next_obs, normalizer, episodes), record
+
+        carry = (state.env_state, state.obs, state.normalizer, state.episodes)
+        carry, traj = jax.lax.scan(one_step, carry, jax.random.split(key, config.num_steps))
+        return carry, traj
+
+    def update(state: PPOState, index):
+        hyper = state.hyper
+        key, k_rollout, k_epochs = jax.random.split(state.key, 3)
+        (env_state, obs, normalizer, episodes), traj = rollout(state, k_rollout)
+
+        traj["final_value"] = value(state.params, traj["final_obs"])
+        advantage, returns = advantages_and_returns(traj, value(state.params, obs), hyper)
+        following_obs = jnp.concatenate([traj["obs"][1:], obs[None]])
+        batch = {"obs": traj["obs"], "action": traj["action"], "log_prob": traj["log_prob"],
+                 "value": traj["value"], "advantage": advantage, "return": returns,
+                 "caps_next_obs": jnp.where(traj["done"][..., None], traj["obs"], following_obs)}
+        batch = jax.tree.map(lambda x: x.reshape((config.batch_size,) + x.shape[2:]), batch)
+
+        frac = 1.0 - index / num_updates if config.anneal_lr else 1.0
+        tx = optimizer(hyper, hyper.learning_rate * frac)
+
+        def epoch(carry, epoch_key):
+            order = jax.random.permutation(epoch_key, config.batch_size)
+            minibatches = jax.tree.map(
+                lambda x: x[order].reshape((config.num_minibatches, -1) + x.shape[1:]), batch)
+
+            def minibatch(carry, mb):
+                params, opt_state = carry
+                grads, info = jax.grad(loss_fn, has_aux=True)(params, mb, hyper)
+                updates, opt_state = tx.update(grads, opt_state, params)
+                return (optax.apply_updates(params, updates), opt_state), info
+
+            return jax.lax.scan(minibatch, carry, minibatches)
+
+        (params, opt_state), infos = jax.lax.scan(
+            epoch, (state.params, state.opt_state),
+            jax.random.split(k_epochs, config.update_epochs))
+
+        episode_return, episode_length = mean_finished(
+            traj["finished_return"], traj["finished_length"], traj["done"])
+        metrics = {**jax.tree.map(jnp.mean, infos),
+                   "episode_return": episode_return, "episode_length": episode_length,
+                   "reward_scale": normalizer.scale, "learning_rate": hyper.learning_rate * frac,
+                   **maybe_evaluate(periodic_eval, params["actor"], index, config.eval_every,
+                                    num_updates - 1)}
+        state = state.replace(params=params, opt_state=opt_state, env_state=env_state, obs=obs,
+                              normalizer=normalizer, episodes=episodes, key=key)
+        return state, metrics
+
+    return Trainer(init=init, update=update, policy_params=lambda s: s.params["actor"],
+                   policy=POLICY, num_iterations=num_updates,
+                   env_steps_per_iteration=config.batch_size, env_steps_init=0,
+                   default_hyper=config.hyper)
+
+
+def make_train(config: PPOConfig, env_params: EnvParams):
+    """``train(key, hyper=None) -> {"policy_params", "metrics", "eval_untrained"}``."""
+    return train_from(make_trainer(config, env_params))

@@ -1,0 +1,335 @@
+"""SAC as the paper ran it (CleanRL's continuous SAC), with CAPS as an option, in one program.
+
+After ``learning_starts`` uniformly random steps, every environment step is followed by one
+twin-Q update (batch from the replay buffer, the step's transition included), every ``policy_frequency``-th step by that many
+actor (and entropy-temperature) updates on the same batch, and by a Polyak update of the target
+Qs (``tau``) each step. The actor is a ReLU MLP giving mean and log-std
+(``log_std = -5 + 3.5 (tanh(x) + 1)``); actions are ``tanh`` of a Gaussian sample with the
+log-prob corrected for the squashing. Rewards are normalised as gymnasium's ``NormalizeReward``
+before they are stored. Truncation bootstraps: the buffer stores the episode's real last
+observation as ``next_obs`` and only termination zeroes the next value. CAPS adds
+``caps_lambda * mean((tanh(mu(s_t)) - tanh(mu(s_t+1)))^2)`` to the actor loss, with
+``s_t+1 = s_t`` where the episode ended. AVP is a reward setting of the environment.
+
+One iteration is a block of ``steps_per_iteration`` environment steps with their updates;
+``make_train(config, env_params) -> train(key, hyper=None)``, vmappable over keys and `SACHyper`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from x8jax.agents.common import (EpisodeStats, PresetConfig, Trainer, adam, check_positive,
+                                 finite_obs, make_periodic_eval, maybe_evaluate, mean_finished,
+                                 train_from)
+from x8jax.agents.networks import init_mlp, mlp, normal_log_prob
+from x8jax.agents.normalization import RewardNormalizer
+from x8jax.agents.replay import ReplayBuffer
+from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
+from x8jax.policies import Policy, no_state
+
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+
+
+@struct.dataclass
+class SACHyper:
+    """Hyperparameters that may differ between models trained in one program (vmappable)."""
+
+    policy_lr: float = 3e-4
+    q_lr: float = 1e-3
+    alpha_lr: float = 1e-3  # CleanRL uses the Q learning rate for the temperature
+    caps_lambda: float = 0.0  # CAPS temporal weight; the paper's CAPS variant uses 0.05
+    gamma: float = 0.99  # also the reward normaliser's discount
+    tau: float = 0.005
+    target_entropy: float = -2.0  # -action_size
+    initial_alpha: float = 1.0  # CleanRL's autotune starts from log alpha = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class SACConfig(PresetConfig):
+    """Sizes and switches (static). Defaults are the paper's; see `PRESETS`."""
+
+    num_envs: int = 1
+    total_timesteps: int = 750_000  # per model, random steps included
+    learning_starts: int = 5_000  # uniformly random steps before any update
+    buffer_size: int = 1_000_000
+    batch_size: int = 256
+    policy_frequency: int = 2
+    hidden: tuple = (256, 256)
+    autotune: bool = True  # False: alpha stays at initial_alpha
+    normalize_reward: bool = True
+    return_reset_on_truncation: bool = False  # see x8jax.agents.normalization
+    steps_per_iteration: int = 1000  # environment steps (per env) per iteration
+    eval_every: int = 50  # iterations between periodic evaluations (and after the last)
+    eval_targets: int = 4  # per reference set (easy, medium)
+    eval_steps: int = 1000
+    hyper: SACHyper = SACHyper()
+
+    PRESETS = {
+        "paper": {},
+        # Minutes on a 2-core CPU: the paper's schedule (one update per step) on a small
+        # budget with smaller networks and batches.
+        "quick": {"total_timesteps": 40_000, "learning_starts": 2_000, "buffer_size": 40_000,
+                  "hidden": (64, 64), "batch_size": 128, "steps_per_iteration": 1000,
+                  "eval_every": 10, "eval_steps": 500},
+    }
+
+    @property
+    def random_steps(self) -> int:
+        """Vector steps of uniformly random actions."""
+        return self.learning_starts // self.num_envs
+
+    @property
+    def num_iterations(self) -> int:
+        return (self.total_timesteps - self.learning_starts) // (
+            self.num_envs * self.steps_per_iteration)
+
+    def validate(self) -> None:
+        check_positive(self, "num_envs", "total_timesteps", "learning_starts", "buffer_size",
+                       "batch_size", "policy_frequency", "steps_per_iteration", "eval_every",
+                       "eval_targets", "eval_steps")
+        if self.steps_per_iteration % self.policy_frequency:
+            raise ValueError(f"steps_per_iteration = {self.steps_per_iteration} must be a "
+                             f"multiple of policy_frequency = {self.policy_frequency}")
+        if self.random_steps < 1:
+            raise ValueError(f"learning_starts = {self.learning_starts} gives no random step "
+                             f"with num_envs = {self.num_envs}")
+        if self.num_iterations < 1:
+            raise ValueError(f"total_timesteps = {self.total_timesteps} leaves no iteration of "
+                             f"{self.num_envs} x {self.steps_per_iteration} steps after "
+                             f"learning_starts = {self.learning_starts}")
+
+
+@struct.dataclass
+class SACState:
+    params: dict  # {"actor": mlp, "q": two stacked mlps, "q_target": the same}
+    log_alpha: jnp.ndarray
+    opt_states: dict  # actor, q, alpha
+    env_state: object
+    obs: jnp.ndarray  # (num_envs, 14)
+    normalizer: RewardNormalizer
+    episodes: EpisodeStats
+    buffer: ReplayBuffer
+    key: jnp.ndarray
+    hyper: SACHyper
+
+
+def actor_outputs(actor_params, obs):
+    """Mean and log-std (in [-5, 2]) of the pre-tanh Gaussian."""
+    out = mlp(actor_params, obs, "relu")
+    mean, raw = out[..., :ACTION_SIZE], out[..., ACTION_SIZE:]
+    log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (jnp.tanh(raw) + 1.0)
+    return mean, log_std
+
+
+def sample_action(actor_params, obs, key):
+    """A tanh-squashed Gaussian sample and its log-prob (from the pre-tanh sample)."""
+    mean, log_std = actor_outputs(actor_params, obs)
+    u = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape, mean.dtype)
+    action = jnp.tanh(u)
+    log_prob = normal_log_prob(u, mean, log_std) - jnp.sum(jnp.log(1.0 - action**2 + 1e-6), -1)
+    return action, log_prob
+
+
+def deterministic_action(actor_params, obs):
+    return jnp.tanh(actor_outputs(actor_params, obs)[0])
+
+
+def sac_act(actor_params, policy_state, obs, key):
+    """Deterministic action: tanh of the mean."""
+    del key
+    return deterministic_action(actor_params, obs), policy_state
+
+
+POLICY = Policy(init=no_state, act=sac_act)
+
+
+def q_values(q_params, obs, action):
+    """Both Q heads: (2, batch)."""
+    x = jnp.concatenate([obs, action], axis=-1)
+    return jax.vmap(lambda p: mlp(p, x, "relu")[..., 0])(q_params)
+
+
+def init_params(key, config: SACConfig) -> dict:
+    """PyTorch-default (CleanRL) initialisation; the target Qs start as copies."""
+    k_actor, k_q = jax.random.split(key)
+    hidden = tuple(config.hidden)
+    actor = init_mlp(k_actor, (OBS_SIZE,) + hidden + (2 * ACTION_SIZE,), "torch")
+    q = jax.vmap(lambda k: init_mlp(k, (OBS_SIZE + ACTION_SIZE,) + hidden + (1,), "torch"))(
+        jax.random.split(k_q, 2))
+    return {"actor": actor, "q": q, "q_target": q}
+
+
+def make_trainer(config: SACConfig, env_params: EnvParams, env: AttitudeEnv = AttitudeEnv()):
+    config.validate()
+    periodic_eval = make_periodic_eval(POLICY, env_params, config.eval_targets, config.eval_steps)
+    step_envs = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+    n_envs = config.num_envs
+
+    def optimizers(hyper):
+        return {"actor": adam(hyper.policy_lr, 1e-8), "q": adam(hyper.q_lr, 1e-8),
+                "alpha": adam(hyper.alpha_lr, 1e-8)}
+
+    def env_step(s: SACState, key, uniform: bool):
+        """Act (uniformly at random, or sampling the actor) and step; returns the transition
+        to store, not yet stored."""
+        k_act, k_env = jax.random.split(key)
+        if uniform:
+            action = jax.random.uniform(k_act, (n_envs, ACTION_SIZE), s.obs.dtype, -1.0, 1.0)
+        else:
+            action, _ = sample_action(s.params["actor"], s.obs, k_act)
+        next_obs, env_state, reward, terminated, truncated, info = step_envs(
+            jax.random.split(k_env, n_envs), s.env_state, action, env_params)
+        done = terminated | truncated
+        normalizer, stored_reward = s.normalizer, reward
+        if config.normalize_reward:
+            reset = done if config.return_reset_on_truncation else terminated
+            normalizer, stored_reward = s.normalizer.normalize(reward, reset, s.hyper.gamma)
+        episodes, finished_return, finished_length = s.episodes.step(reward, done)
+        transition = {
+            "obs": s.obs, "action": action, "reward": stored_reward,
+            "next_obs": jnp.where(done[:, None], finite_obs(info["final_obs"]), next_obs),
+            "terminated": terminated, "ended": done}
+        s = s.replace(env_state=env_state, obs=next_obs, normalizer=normalizer,
+                      episodes=episodes)
+        return s, transition, {"finished_return": finished_return,
+                               "finished_length": finished_length, "done": done}
+
+    def random_step(s: SACState, key):
+        s, transition, _ = env_step(s, key, uniform=True)
+        return s.replace(buffer=s.buffer.add(transition)), None
+
+    def q_update(s: SACState, batch, key):
+        hyper, params = s.hyper, s.params
+        next_action, next_log_prob = sample_action(params["actor"], batch["next_obs"], key)
+        next_q = q_values(params["q_target"], batch["next_obs"], next_action).min(axis=0)
+        next_q = next_q - jnp.exp(s.log_alpha) * next_log_prob
+        not_terminal = 1.0 - batch["terminated"].astype(next_q.dtype)
+        target = jax.lax.stop_gradient(batch["reward"] + hyper.gamma * not_terminal * next_q)
+
+        def loss(q_params):
+            q = q_values(q_params, batch["obs"], batch["action"])
+            return jnp.sum(jnp.mean((q - target) ** 2, axis=-1)), q.mean()
+
+        (q_loss, q_mean), grads = jax.value_and_grad(loss, has_aux=True)(params["q"])
+        updates, opt_q = optimizers(hyper)["q"].update(grads, s.opt_states["q"])
+        params = {**params, "q": optax.apply_updates(params["q"], updates)}
+        return (s.replace(params=params, opt_states={**s.opt_states, "q": opt_q}),
+                {"q_loss": q_loss, "q_mean": q_mean})
+
+    def actor_update(s: SACState, batch, key):
+        hyper, params = s.hyper, s.params
+        k_pi, k_alpha = jax.random.split(key)
+        alpha = jnp.exp(s.log_alpha)
+        caps_next = jnp.where(batch["ended"][:, None], batch["obs"], batch["next_obs"])
+
+        def loss(actor):
+            action, log_prob = sample_action(actor, batch["obs"], k_pi)
+            q = q_values(params["q"], batch["obs"], action).min(axis=0)
+            caps = jnp.mean((deterministic_action(actor, batch["obs"])
+                             - deterministic_action(actor, caps_next)) ** 2)
+            return jnp.mean(alpha * log_prob - q) + hyper.caps_lambda * caps, caps
+
+        (actor_loss, caps), grads = jax.value_and_grad(loss, has_aux=True)(params["actor"])
+        opts = optimizers(hyper)
+        updates, opt_actor = opts["actor"].update(grads, s.opt_states["actor"])
+        actor = optax.apply_updates(params["actor"], updates)
+        log_alpha, opt_alpha = s.log_alpha, s.opt_states["alpha"]
+        if config.autotune:
+            _, log_prob = sample_action(actor, batch["obs"], k_alpha)
+            entropy_gap = jax.lax.stop_gradient(log_prob + hyper.target_entropy)
+            alpha_grad = jax.grad(lambda la: jnp.mean(-jnp.exp(la) * entropy_gap))(log_alpha)
+            alpha_update, opt_alpha = opts["alpha"].update(alpha_grad, opt_alpha)
+            log_alpha = optax.apply_updates(log_alpha, alpha_update)
+        s = s.replace(params={**params, "actor": actor}, log_alpha=log_alpha,
+                      opt_states={**s.opt_states, "actor": opt_actor, "alpha": opt_alpha})
+        return s, {"actor_loss": actor_loss, "caps_loss": caps}
+
+    def target_update(s: SACState):
+        tau = s.hyper.tau
+        q_target = jax.tree.map(lambda q, t: tau * q + (1.0 - tau) * t, s.params["q"],
+                                s.params["q_target"])
+        return s.replace(params={**s.params, "q_target": q_target})
+
+    def actor_updates(s: SACState, batch, key):
+        """``policy_frequency`` actor (and temperature) updates on the same batch."""
+        infos = []
+        for k in jax.random.split(key, config.policy_frequency):
+            s, info = actor_update(s, batch, k)
+            infos.append(info)
+        return s, infos[-1]
+
+    def skip_actor_updates(s: SACState, batch, key):
+        del batch, key
+        return s, {"actor_loss": jnp.asarray(jnp.nan, s.log_alpha.dtype),
+                   "caps_loss": jnp.asarray(jnp.nan, s.log_alpha.dtype)}
+
+    def train_step(carry, xs):
+        """One environment step, a Q update and a target update; on every
+        ``policy_frequency``-th step the actor updates too. ``step`` counts the steps of the
+        iteration and is never batched, so the branch stays a branch under `vmap`. New
+        transitions wait in ``pending`` until the iteration ends (see `x8jax.agents.replay`)."""
+        s, pending = carry
+        key, step = xs
+        k_env, k_sample, k_q, k_actor = jax.random.split(key, 4)
+        s, transition, record = env_step(s, k_env, uniform=False)
+        pending = pending.add(transition)
+        batch = s.buffer.sample(k_sample, config.batch_size, pending)
+        s, info = q_update(s, batch, k_q)
+        s, actor_info = jax.lax.cond(step % config.policy_frequency == config.policy_frequency - 1,
+                                     actor_updates, skip_actor_updates, s, batch, k_actor)
+        return (target_update(s), pending), (record, {**info, **actor_info})
+
+    def init(key, hyper: SACHyper):
+        dtype = jnp.zeros(()).dtype
+        hyper = jax.tree.map(lambda x: jnp.asarray(x, dtype), hyper)
+        k_params, k_env, k_random, k_state = jax.random.split(key, 4)
+        params = init_params(k_params, config)
+        log_alpha = jnp.log(hyper.initial_alpha)
+        opts = optimizers(hyper)
+        obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(
+            jax.random.split(k_env, n_envs), env_params)
+        example = {"obs": obs[0], "action": jnp.zeros((ACTION_SIZE,), dtype),
+                   "reward": jnp.zeros((), dtype), "next_obs": obs[0],
+                   "terminated": jnp.asarray(False), "ended": jnp.asarray(False)}
+        s = SACState(params=params, log_alpha=log_alpha,
+                     opt_states={"actor": opts["actor"].init(params["actor"]),
+                                 "q": opts["q"].init(params["q"]),
+                                 "alpha": opts["alpha"].init(log_alpha)},
+                     env_state=env_state, obs=obs, normalizer=RewardNormalizer.create(n_envs),
+                     episodes=EpisodeStats.create(n_envs),
+                     buffer=ReplayBuffer.create(example, config.buffer_size), key=k_state,
+                     hyper=hyper)
+        s, _ = jax.lax.scan(random_step, s, jax.random.split(k_random, config.random_steps))
+        return s, periodic_eval(params["actor"])
+
+    def update(s: SACState, index):
+        key, k_block = jax.random.split(s.key)
+        steps = config.steps_per_iteration
+        (s, pending), (records, infos) = jax.lax.scan(
+            train_step, (s.replace(key=key), s.buffer.pending(steps * n_envs)),
+            (jax.random.split(k_block, steps), jnp.arange(steps, dtype=jnp.int32)))
+        s = s.replace(buffer=s.buffer.flush(pending))
+        episode_return, episode_length = mean_finished(
+            records["finished_return"], records["finished_length"], records["done"])
+        metrics = {**jax.tree.map(jnp.nanmean, infos), "alpha": jnp.exp(s.log_alpha),
+                   "episode_return": episode_return, "episode_length": episode_length,
+                   "reward_scale": s.normalizer.scale,
+                   **maybe_evaluate(periodic_eval, s.params["actor"], index, config.eval_every,
+                                    config.num_iterations - 1)}
+        return s, metrics
+
+    return Trainer(init=init, update=update, policy_params=lambda s: s.params["actor"],
+                   policy=POLICY, num_iterations=config.num_iterations,
+                   env_steps_per_iteration=n_envs * config.steps_per_iteration,
+                   env_steps_init=n_envs * config.random_steps, default_hyper=config.hyper)
+
+
+def make_train(config: SACConfig, env_params: EnvParams):
+    """``train(key, hyper=None) -> {"policy_params", "metrics", "eval_untrained"}``."""
+    return train_from(make_trainer(config, env_params))
