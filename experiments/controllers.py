@@ -96,17 +96,18 @@ def build_model_free(algo, variant, preset, train_params, seeds, progress):
             reward_clips=jnp.asarray(clips, train_params.reward_clips.dtype))
     seed_values = [model_free_seed(i) for i in range(seeds)]
     trainer = module.make_trainer(config, train_params)
-    progress(f"  {algo}/{variant}: preset {preset}, "
-             f"{trainer.env_steps_init + trainer.num_iterations * trainer.env_steps_per_iteration:,}"
-             f" env steps x {seeds} seed(s) in one program")
+    steps = trainer.env_steps_init + trainer.num_iterations * trainer.env_steps_per_iteration
+    progress(f"  {algo}/{variant}: preset {preset}, {steps:,} env steps x {seeds} seed(s) in "
+             f"one program")
     result, timing = run_training(trainer, jnp.stack([jax.random.PRNGKey(s) for s in seed_values]),
                                   progress=progress, label=f"  {algo}/{variant}")
-    returns = np.asarray(result["metrics"]["episode_return"])
+    returns = np.asarray(result["metrics"]["episode_return"])[:, -5:]
     extras = {"train_seeds": seed_values, "train_env_steps": timing["env_steps_per_model"],
               "train_seconds": timing["train_seconds"],
               "train_env_steps_per_s": timing["env_steps_per_s"],
               "train_reward_clips": np.asarray(train_params.reward_clips).tolist(),
-              "final_train_return": float(np.nanmean(returns[:, -5:]))}
+              "final_train_return": (float(np.nanmean(returns))
+                                     if np.isfinite(returns).any() else None)}
     path = os.path.join(POLICY_DIR, f"{algo}-{variant}-{preset}-{seeds}seeds")
     checkpoint.save_policy(path, algo, config, result["policy_params"],
                            {"variant": variant, **extras})

@@ -3,15 +3,18 @@ progress, the periodic evaluation, episode statistics and the preset machinery o
 
 A `Trainer` splits one training run into ``num_iterations`` equal iterations (a PPO update with its
 rollout; a block of SAC steps with their updates). ``train(key, hyper)`` is ``init`` followed by
-a `lax.scan` of ``update`` over the iteration index: one compiled program, vmappable over keys and
-hyperparameters. `run_training` runs the same two functions from a host loop, one iteration per
-call, to print progress; as the iteration's randomness lives in the state, the results are the
-same.
+`run_iterations` (one while loop over the iteration index): one compiled program, vmappable over
+keys and hyperparameters. `run_training` calls the same while loop from a host loop, a few
+iterations per call, to print progress. The iteration's randomness lives in the state, so the
+chunking changes nothing: any chunk sizes give bit-identical results. Against the single program
+the agreement is to float rounding only (XLA compiles the loop differently when it is fused
+with `init`; measured ~1e-7 after the first iterations), which training then amplifies.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from typing import Any, Callable, NamedTuple
 
@@ -49,11 +52,33 @@ def train_from(trainer: Trainer) -> Callable:
     def train(key, hyper=None):
         hyper = trainer.default_hyper if hyper is None else hyper
         state, eval_untrained = trainer.init(key, hyper)
-        state, metrics = jax.lax.scan(trainer.update, state,
-                                      jnp.arange(trainer.num_iterations, dtype=jnp.int32))
+        state, metrics = run_iterations(trainer, state, empty_metrics(trainer, state),
+                                        jnp.asarray(0, jnp.int32),
+                                        jnp.asarray(trainer.num_iterations, jnp.int32))
         return {"policy_params": trainer.policy_params(state), "metrics": metrics,
                 "eval_untrained": eval_untrained}
     return train
+
+
+def empty_metrics(trainer: Trainer, state) -> dict:
+    """A zero row per iteration for every metric ``update`` reports."""
+    _, shapes = jax.eval_shape(trainer.update, state, jnp.asarray(0, jnp.int32))
+    return jax.tree.map(lambda s: jnp.zeros((trainer.num_iterations,) + s.shape, s.dtype),
+                        shapes)
+
+
+def run_iterations(trainer: Trainer, state, metrics: dict, start, stop):
+    """Iterations ``start`` ... ``stop - 1`` in one while loop; iteration i's metrics go to row i.
+
+    ``start`` and ``stop`` are traced, so every chunk of a host loop runs one compiled loop,
+    and the iteration index is never batched under `vmap`."""
+    def body(carry):
+        i, state, metrics = carry
+        state, m = trainer.update(state, i)
+        return i + 1, state, jax.tree.map(lambda rows, x: rows.at[i].set(x), metrics, m)
+
+    _, state, metrics = jax.lax.while_loop(lambda c: c[0] < stop, body, (start, state, metrics))
+    return state, metrics
 
 
 def stack_trees(trees):
@@ -66,51 +91,59 @@ def broadcast_hyper(hyper, n: int):
     return jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x)), hyper)
 
 
+@functools.lru_cache(maxsize=16)
+def host_loop_programs(trainer: Trainer):
+    """The jitted, vmapped init, metric allocation and iteration loop of a trainer (cached, so
+    training again with the same trainer compiles nothing)."""
+    return (jax.jit(jax.vmap(trainer.init)),
+            jax.jit(jax.vmap(functools.partial(empty_metrics, trainer))),
+            jax.jit(jax.vmap(functools.partial(run_iterations, trainer),
+                             in_axes=(0, 0, None, None)), donate_argnums=(0, 1)))
+
+
 def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None = print,
-                 label: str = "train", print_every_s: float = 15.0):
+                 label: str = "train", print_every_s: float = 15.0, chunk: int | None = None):
     """Train every (key, hyper) pair at once from a host loop with progress lines.
 
     ``keys`` (n, 2); ``hyper`` a batch with leading axis n, or None for the config's values.
-    Returns ``(result, timing)``: ``result`` as ``jax.vmap(train)(keys, hyper)``; ``timing`` with
-    the seconds spent and the aggregate env-steps/s after the first (compiling) iteration.
+    Each call runs ``chunk`` iterations (default: about 20 calls in all). Returns
+    ``(result, timing)``: ``result`` equal to ``jax.vmap(train)(keys, hyper)``; ``timing`` with
+    the seconds spent and the aggregate env-steps/s after the first (compiling) call.
     """
-    n = keys.shape[0]
+    n, total = keys.shape[0], trainer.num_iterations
+    chunk = max(1, total // 20) if chunk is None else chunk
     hyper = broadcast_hyper(trainer.default_hyper, n) if hyper is None else hyper
-    init = jax.jit(jax.vmap(trainer.init))
-    update = jax.jit(jax.vmap(trainer.update, in_axes=(0, None)), donate_argnums=0)
+    init, allocate, run = host_loop_programs(trainer)
     say = progress or (lambda *_: None)
     start = time.time()
     state, eval_untrained = init(keys, hyper)
+    metrics = allocate(state)
     jax.block_until_ready(state)
     init_s = time.time() - start
-    metrics, last_print, first_done, steady_start = [], start, None, None
-    for i in range(trainer.num_iterations):
-        state, m = update(state, jnp.asarray(i, jnp.int32))
-        metrics.append(m)
+    last_print, first_done, first_stop = start, None, None
+    for begin in range(0, total, chunk):
+        stop = min(begin + chunk, total)
+        state, metrics = run(state, metrics, jnp.asarray(begin, jnp.int32),
+                             jnp.asarray(stop, jnp.int32))
+        jax.block_until_ready(metrics)
         now = time.time()
         if first_done is None:
-            jax.block_until_ready(m)
-            now = first_done = steady_start = time.time()
-        if now - last_print >= print_every_s or i == trainer.num_iterations - 1:
-            m_host = jax.device_get(m)
-            now = time.time()
-            steps = trainer.env_steps_init + (i + 1) * trainer.env_steps_per_iteration
-            rate = (i * trainer.env_steps_per_iteration * n / (now - steady_start)
-                    if i > 0 else float("nan"))
-            say(f"{label}: iteration {i + 1}/{trainer.num_iterations}, {steps:,} env steps x "
-                f"{n} model(s), {rate:,.0f} env-steps/s, {now - start:.0f} s elapsed"
-                + _latest_text(m_host))
+            first_done, first_stop = now, stop
+        if now - last_print >= print_every_s or stop == total:
+            latest = jax.device_get(jax.tree.map(lambda m: m[:, stop - 1], metrics))
+            steps = trainer.env_steps_init + stop * trainer.env_steps_per_iteration
+            rate = ((stop - first_stop) * trainer.env_steps_per_iteration * n
+                    / (now - first_done) if stop > first_stop else float("nan"))
+            say(f"{label}: iteration {stop}/{total}, {steps:,} env steps x {n} model(s), "
+                f"{rate:,.0f} env-steps/s, {now - start:.0f} s elapsed" + _latest_text(latest))
             last_print = now
-    jax.block_until_ready(state)
     end = time.time()
-    steady_steps = (trainer.num_iterations - 1) * trainer.env_steps_per_iteration * n
     timing = {"train_seconds": end - start, "init_seconds": init_s,
-              "first_iteration_seconds": first_done - start - init_s,
+              "first_call_seconds": first_done - start - init_s,
               "env_steps_per_model": trainer.env_steps_init
-              + trainer.num_iterations * trainer.env_steps_per_iteration,
-              "env_steps_per_s": (steady_steps / (end - steady_start)
-                                  if trainer.num_iterations > 1 else float("nan"))}
-    metrics = jax.tree.map(lambda *xs: jnp.stack(xs, axis=1), *metrics)
+              + total * trainer.env_steps_per_iteration,
+              "env_steps_per_s": ((total - first_stop) * trainer.env_steps_per_iteration * n
+                                  / (end - first_done) if total > first_stop else float("nan"))}
     result = {"policy_params": jax.vmap(trainer.policy_params)(state), "metrics": metrics,
               "eval_untrained": eval_untrained}
     return result, timing

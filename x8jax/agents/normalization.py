@@ -4,10 +4,11 @@ the paper's environments), as a pure state carried through training.
 Per environment (CleanRL wraps each environment separately) a discounted return
 ``G <- gamma G (1 - reset) + r`` is kept, and a running mean and variance of that environment's G
 values (``RunningMeanStd``: mean 0, var 1, count 1e-4 at the start, one value per step) gives its
-scale: the learner sees ``r / sqrt(var + 1e-8)`` (no centring). As in gymnasium, ``reset`` is the flag of the step that
-produced ``r``, and gymnasium passes *terminated* only: in this task, which never terminates, the
-return then runs on across episode boundaries. ``reset_on_truncation=True`` also restarts it when
-an episode is truncated. Training only: evaluation sees no normalisation.
+scale: the learner sees ``r / sqrt(var + 1e-8)`` (no centring). As in gymnasium, ``reset`` is
+the flag of the step that produced ``r``, and gymnasium passes *terminated* only: in this task,
+which never terminates, the return then runs on across episode boundaries. The configs'
+``return_reset_on_truncation=True`` also restarts it when an episode is truncated. Training
+only: evaluation sees no normalisation.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ class RunningMeanStd:
         """Merge a batch's moments into the running ones (Chan et al.), elementwise."""
         delta = batch_mean - self.mean
         total = self.count + batch_count
-        m2 = self.var * self.count + batch_var * batch_count + delta**2 * self.count * batch_count / total
+        m2 = (self.var * self.count + batch_var * batch_count
+              + delta**2 * self.count * batch_count / total)
         return RunningMeanStd(mean=self.mean + delta * batch_count / total, var=m2 / total,
                               count=total)
 

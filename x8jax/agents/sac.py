@@ -1,9 +1,9 @@
 """SAC as the paper ran it (CleanRL's continuous SAC), with CAPS as an option, in one program.
 
 After ``learning_starts`` uniformly random steps, every environment step is followed by one
-twin-Q update (batch from the replay buffer, the step's transition included), every ``policy_frequency``-th step by that many
-actor (and entropy-temperature) updates on the same batch, and by a Polyak update of the target
-Qs (``tau``) each step. The actor is a ReLU MLP giving mean and log-std
+twin-Q update (batch from the replay buffer, the step's transition included), every
+``policy_frequency``-th step by that many actor (and entropy-temperature) updates on the same
+batch, and by a Polyak update of the target Qs (``tau``) each step. The actor is a ReLU MLP giving mean and log-std
 (``log_std = -5 + 3.5 (tanh(x) + 1)``); actions are ``tanh`` of a Gaussian sample with the
 log-prob corrected for the squashing. Rewards are normalised as gymnasium's ``NormalizeReward``
 before they are stored. Truncation bootstraps: the buffer stores the episode's real last
