@@ -75,7 +75,8 @@ def trajectory(time_s, attitude, target, surfaces, path: str, title: str = "") -
     plt.close(fig)
 
 
-def learning_curves(curves: dict, path: str, ylabel: str = "evaluation avg RMSE [rad]") -> bool:
+def learning_curves(curves: dict, path: str, ylabel: str = "evaluation avg RMSE [rad]",
+                    title: str = "") -> bool:
     """``curves``: label -> (steps (n,), values (seeds, n)); mean line with a min-max band."""
     if not curves:
         return False
@@ -86,6 +87,7 @@ def learning_curves(curves: dict, path: str, ylabel: str = "evaluation avg RMSE 
         ax.fill_between(steps, values.min(axis=0), values.max(axis=0), alpha=0.2)
     ax.set_xlabel("environment steps")
     ax.set_ylabel(ylabel)
+    ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()

@@ -1,8 +1,12 @@
 """Runs a sweep: build (or train) each controller, evaluate it, write records as they finish.
 
-Records go to ``DIR/summary.json`` (a list) after every evaluation, and ``DIR/summary.md`` is
-rewritten from them; a rerun skips every record already there, so an interrupted sweep loses at
-most the evaluation in flight.
+Each run has a directory ``DIR/runs/<controller>-<variant>-<train scenario>-<preset>-<n>seeds-
+<fingerprint>`` (the fingerprint hashes the full config, seeds and training EnvParams) holding
+its setup, training progress (saved after every chunk), the trained policy and learning curves.
+Records go to ``DIR/summary.json`` (a list) after every evaluation, keyed by the run's
+fingerprint and the evaluation setting; ``summary.md``, ``summary.csv``, the figures and
+``report.md`` are rewritten from them. A rerun skips every finished record, loads a trained
+policy instead of retraining it and resumes an interrupted training from its last chunk.
 """
 
 from __future__ import annotations
@@ -15,15 +19,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.controllers import get_controller
+from experiments.controllers import get_controller, obtain
 from experiments.paper_values import paper_value
 from experiments.sweeps import expand
 from experiments import figures
-from experiments.tables import write_csv, write_markdown
+from experiments.tables import write_csv, write_markdown, write_report
 from x8jax import evaluate_policy, make_params, rollout_targets, targets_rad
 
-RECORD_KEY = ("controller", "variant", "train_scenario", "preset", "scenario", "level", "refs",
-              "n_seeds_requested")
+RECORD_KEY = ("controller", "variant", "train_scenario", "preset", "config_id", "scenario",
+              "level", "refs", "n_seeds_requested")
 
 
 def record_key(record: dict) -> tuple:
@@ -90,11 +94,44 @@ def write_figures(out_dir: str, records: list) -> list:
         figures.trajectory(data["time_s"], data["attitude"], data["target"], data["surfaces"],
                            path, title=name.replace(".npz", "").replace("_", " "))
         written.append(path)
+    return written + write_learning_curves(out_dir, records, folder)
+
+
+def write_learning_curves(out_dir: str, records: list, folder: str) -> list:
+    """Per training scenario and metric, every trained run's curve (mean over seeds, min-max
+    band) from its ``curves.npz``."""
+    runs = {}
+    for r in records:
+        path = os.path.join(os.path.dirname(r.get("policy_path") or ""), "curves.npz")
+        if r.get("policy_path") and os.path.exists(path):
+            runs[(r["train_scenario"], f"{r['controller']}/{r['variant']}")] = path
+    written = []
+    for metric, ylabel in (("episode_return", "training episode return (raw reward)"),
+                           ("eval_rmse", "periodic evaluation avg RMSE [rad]")):
+        for scenario in sorted({s for s, _ in runs}):
+            curves = {}
+            for (s, label), path in sorted(runs.items()):
+                data = np.load(path)
+                if s != scenario or metric not in data:
+                    continue
+                values = np.atleast_2d(data[metric])
+                keep = np.isfinite(values).all(axis=0)
+                if keep.any():
+                    curves[label] = (data["steps"][keep], values[:, keep])
+            path = os.path.join(folder, f"learning_{metric}_{scenario}.png")
+            if figures.learning_curves(curves, path, ylabel=ylabel,
+                                       title=f"trained on {scenario}"):
+                written.append(path)
     return written
 
 
 def log(message: str) -> None:
     print(message, flush=True)
+
+
+def run_directory(out_dir: str, run, preset: str, n_seeds: int, config_id: str) -> str:
+    return os.path.join(out_dir, "runs", f"{run.controller}-{run.variant}-{run.train_scenario}-"
+                        f"{preset}-{n_seeds}seeds-{config_id}")
 
 
 def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int = 5, algos=None,
@@ -111,9 +148,11 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int = 5, a
     for run in runs:
         controller = get_controller(run.controller)
         n_seeds = seeds if controller.trained else 1
+        setup = controller.setup(run.variant, preset, make_params(run.train_scenario), n_seeds)
+        config_id = setup.fingerprint()
         base = {"controller": run.controller, "variant": run.variant,
                 "train_scenario": run.train_scenario, "preset": preset,
-                "n_seeds_requested": n_seeds}
+                "config_id": config_id, "n_seeds_requested": n_seeds}
         todo = [e for e in run.evaluations
                 if record_key({**base, **vars(e)}) not in done]
         if not todo:
@@ -121,8 +160,9 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int = 5, a
             log(f"  {run.controller}/{run.variant}: all {len(run.evaluations)} done, skipped")
             continue
         finished += len(run.evaluations) - len(todo)
-        policy, params_batch, extras = controller.build(
-            run.variant, preset, make_params(run.train_scenario), n_seeds, log)
+        policy, params_batch, extras = obtain(
+            controller, setup, run.variant, run_directory(out_dir, run, preset, n_seeds,
+                                                          config_id), log)
         for e in todo:
             t0 = time.time()
             metrics = evaluate_policy(policy, params_batch, make_params(e.scenario, e.level),
@@ -140,8 +180,17 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int = 5, a
                 f"oob {metrics['n_out_of_bounds']}  ({elapsed:.1f} s, {steps / elapsed:,.0f} "
                 f"steps/s, {time.time() - start:.0f} s elapsed)")
         save_trajectories(out_dir, run, policy, params_batch, eval_key)
-        write_figures(out_dir, records)
+        write_outputs(out_dir, records, sweep, preset)
     save_records(out_dir, records)
-    written = write_figures(out_dir, records)
-    log(f"wrote {out_dir}/summary.json, summary.csv, summary.md and {len(written)} figure(s)")
+    written = write_outputs(out_dir, records, sweep, preset)
+    log(f"wrote {out_dir}/summary.json, summary.csv, summary.md, report.md and {len(written)} "
+        f"figure(s) ({time.time() - start:.0f} s)")
     return records
+
+
+def write_outputs(out_dir: str, records: list, sweep: str, preset: str) -> list:
+    """Figures, then report.md that shows them beside the tables."""
+    written = write_figures(out_dir, records)
+    write_report(records, os.path.join(out_dir, "report.md"), sweep, preset,
+                 [os.path.relpath(p, out_dir) for p in written])
+    return written

@@ -8,6 +8,7 @@ where there are at least two seeds.
 from __future__ import annotations
 
 import csv
+import os
 
 import numpy as np
 
@@ -155,11 +156,73 @@ INTRO = ("Avg RMSE = (roll RMSE + pitch RMSE) / 2 [rad] over 25 episodes x 2000 
          "included).")
 
 
-def write_markdown(records: list, path: str) -> None:
+def result_sections(records: list) -> list:
+    """The paper-layout tables that the records fill, then every record."""
     sections = [no_wind_tables(records), wind_table(records, "turbulence"),
                 wind_table(records, "gusts"), "### Every record\n\n" + records_table(records)]
+    return [s for s in sections if s]
+
+
+def write_markdown(records: list, path: str) -> None:
     with open(path, "w") as f:
-        f.write("# Results\n\n" + INTRO + "\n\n" + "\n\n".join(s for s in sections if s) + "\n")
+        f.write("# Results\n\n" + INTRO + "\n\n" + "\n\n".join(result_sections(records)) + "\n")
+
+
+PRESET_NOTES = {
+    "paper": "The paper's budgets (750k environment steps) and seeds: comparable with the paper.",
+    "quick": "**Indicative only**: budgets cut to fit a 2-core CPU and fewer seeds; the trained "
+             "agents are far from converged, so compare trends, not values, with the paper.",
+    "tiny": "**Smoke run**: budgets of seconds; the numbers mean nothing.",
+}
+
+
+def training_table(records: list) -> str:
+    """One row per trained run: seeds, budget, wall time and throughput of its training."""
+    rows, seen = [], set()
+    for r in records:
+        key = (r["controller"], r["variant"], r["train_scenario"], r.get("config_id"))
+        if r.get("train_seconds") is None or key in seen:
+            continue
+        seen.add(key)
+        steps = r.get("train_env_steps", r.get("train_steps"))
+        rate = r.get("train_env_steps_per_s")
+        rows.append(f"| {r['controller']} | {r['variant']} | {r['train_scenario']} | "
+                    f"{r['n_seeds']} | {steps:,} | {r['train_seconds']:.0f} | "
+                    f"{'-' if rate is None else f'{rate:,.0f}'} | {r.get('config_id', '-')} |")
+    if not rows:
+        return ""
+    return ("### Training runs\n\n| controller | variant | trained on | seeds | env steps per "
+            "seed | seconds | env-steps/s (all seeds) | config |\n|---|---|---|---|---|---|---|---|\n"
+            + "\n".join(rows))
+
+
+def write_report(records: list, path: str, sweep: str, preset: str, figure_paths: list) -> None:
+    """report.md: what was run, the tables, the training costs and every figure, in one page."""
+    import platform
+    import time
+    import jax
+    device = jax.devices()[0]
+    kind = lambda f: ("bars" if f.endswith("_bars.png") else
+                      "learning" if os.path.basename(f).startswith("learning_") else "trajectory")
+    groups = [("Wind (Figures 4 and 5)", "bars"), ("Learning curves", "learning"),
+              ("Trajectories (Figures 3 and 6)", "trajectory")]
+    figures = []
+    for title, name in groups:
+        chosen = [f for f in figure_paths if kind(f) == name]
+        if chosen:
+            figures.append(f"### {title}\n\n" + "\n\n".join(
+                f"![{os.path.basename(f)}]({f})" for f in chosen))
+    header = (f"# Report: sweep `{sweep}`, preset `{preset}`\n\n"
+              f"{PRESET_NOTES.get(preset, '')}\n\n"
+              f"Written {time.strftime('%Y-%m-%d %H:%M:%S %Z')} on {platform.node()} "
+              f"({os.cpu_count()} CPUs, jax {jax.__version__}, {device.platform}: "
+              f"{device.device_kind}); {len(records)} record(s). Paper values are from "
+              f"Olivares et al. (2024).\n\n{INTRO}")
+    body = (result_sections(records)[:-1] + [training_table(records)] + figures
+            + ["Every record, with its bootstrap interval and roll/pitch split: `summary.md`, "
+               "`summary.csv` and `summary.json`."])
+    with open(path, "w") as f:
+        f.write(header + "\n\n" + "\n\n".join(b for b in body if b) + "\n")
 
 
 def write_csv(records: list, path: str) -> None:

@@ -117,22 +117,18 @@ def test_saved_policy_evaluates_identically(together, tmp_path):
         checkpoint.load_policy(str(tmp_path / "missing"))
 
 
-def test_experiments_command_trains_and_records_ppo(tmp_path, monkeypatch):
-    from experiments import controllers
+def test_experiments_command_trains_and_records_ppo(tmp_path):
     from experiments.__main__ import main
-    monkeypatch.setitem(ppo.PPOConfig.PRESETS, "quick",
-                        {**TINY, "num_envs": 2, "num_steps": 64, "total_timesteps": 256,
-                         "num_minibatches": 2, "update_epochs": 1})
-    monkeypatch.setattr(controllers, "POLICY_DIR", str(tmp_path / "policies"))
     out = tmp_path / "out"
     assert main(["run", "nominal", "--algos", "pid,ppo", "--variants", "base", "--preset",
-                 "quick", "--seeds", "2", "--out", str(out)]) == 0
+                 "tiny", "--seeds", "2", "--out", str(out)]) == 0
     records = json.loads((out / "summary.json").read_text())
     assert {(r["controller"], r["variant"], r["refs"]) for r in records} == {
         (c, "base", refs) for c in ("pid", "ppo") for refs in ("easy", "medium", "hard")}
     record = next(r for r in records if r["controller"] == "ppo")
-    assert record["n_seeds"] == 2 and record["train_env_steps"] == 256
+    assert record["n_seeds"] == 2 and record["train_env_steps"] == 2048
     assert record["train_seeds"] == [1, 2164] and record["paper_rmse"] == 0.0313
+    assert record["policy_path"].startswith(str(out / "runs" / "ppo-base-nominal-tiny-2seeds-"))
     saved = checkpoint.load_policy(record["policy_path"])
     assert jax.tree.leaves(saved.params)[0].shape[0] == 2
     assert "ppo" in (out / "summary.md").read_text()

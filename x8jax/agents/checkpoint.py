@@ -2,8 +2,8 @@
 
 Format: a directory holding
 
-* ``policy.json`` -- ``{"format": "x8jax-policy", "version": 1, "algorithm": "ppo" | "sac",
-  "config": <the config's to_dict()>, "metadata": {...}}``;
+* ``policy.json`` -- ``{"format": "x8jax-policy", "version": 1, "algorithm": "ppo" | "sac" |
+  "tdmpc2", "config": <the config as a dict>, "metadata": {...}}``;
 * ``params.msgpack`` -- the policy parameters of every trained model (leading model axis), a
   nested dict of arrays written by `flax.serialization.msgpack_serialize`.
 
@@ -13,6 +13,7 @@ Format: a directory holding
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from typing import Any, NamedTuple
@@ -21,11 +22,35 @@ import jax
 import jax.numpy as jnp
 from flax import serialization
 
-from x8jax.agents import ppo, sac
+from x8jax.agents import ppo, sac, tdmpc2
 from x8jax.policies import Policy
 
 FORMAT, VERSION = "x8jax-policy", 1
-ALGORITHMS = {"ppo": (ppo.POLICY, ppo.PPOConfig), "sac": (sac.POLICY, sac.SACConfig)}
+# algorithm -> (config type, config -> the Policy its parameters fly)
+ALGORITHMS = {"ppo": (ppo.PPOConfig, lambda config: ppo.POLICY),
+              "sac": (sac.SACConfig, lambda config: sac.POLICY),
+              "tdmpc2": (tdmpc2.TDMPC2Config, tdmpc2.planner_policy)}
+
+
+def policy_for(algorithm: str, config) -> Policy:
+    """The `Policy` that flies the parameters ``algorithm`` trains under ``config``."""
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {sorted(ALGORITHMS)}")
+    return ALGORITHMS[algorithm][1](config)
+
+
+def config_to_dict(config) -> dict:
+    """A config dataclass as JSON-able values (tuples as lists)."""
+    if hasattr(config, "to_dict"):
+        return config.to_dict()
+    return {k: list(v) if isinstance(v, tuple) else v
+            for k, v in dataclasses.asdict(config).items()}
+
+
+def config_from_dict(config_type, data: dict):
+    if hasattr(config_type, "from_dict"):
+        return config_type.from_dict(data)
+    return config_type(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
 
 class SavedPolicy(NamedTuple):
@@ -43,7 +68,7 @@ def save_policy(path: str, algorithm: str, config, params_batch, metadata: dict 
     with open(os.path.join(path, "params.msgpack"), "wb") as f:
         f.write(serialization.msgpack_serialize(jax.device_get(params_batch)))
     header = {"format": FORMAT, "version": VERSION, "algorithm": algorithm,
-              "config": config.to_dict(), "metadata": metadata or {}}
+              "config": config_to_dict(config), "metadata": metadata or {}}
     with open(os.path.join(path, "policy.json"), "w") as f:
         json.dump(header, f, indent=1)
     return path
@@ -58,8 +83,8 @@ def load_policy(path: str) -> SavedPolicy:
         header = json.load(f)
     if header.get("format") != FORMAT or header.get("version") != VERSION:
         raise ValueError(f"{header_path} is not an {FORMAT} v{VERSION} file")
-    policy, config_type = ALGORITHMS[header["algorithm"]]
+    config = config_from_dict(ALGORITHMS[header["algorithm"]][0], header["config"])
     with open(os.path.join(path, "params.msgpack"), "rb") as f:
         params = jax.tree.map(jnp.asarray, serialization.msgpack_restore(f.read()))
-    return SavedPolicy(policy, params, config_type.from_dict(header["config"]),
+    return SavedPolicy(policy_for(header["algorithm"], config), params, config,
                        header["metadata"])

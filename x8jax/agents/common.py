@@ -24,6 +24,7 @@ import numpy as np
 import optax
 from flax import struct
 
+from x8jax.agents.resume import load_progress, save_progress
 from x8jax.env import EnvParams
 from x8jax.evaluate import episode_metrics, rollout_targets, summarize_episodes
 from x8jax.policies import Policy
@@ -102,13 +103,17 @@ def host_loop_programs(trainer: Trainer):
 
 
 def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None = print,
-                 label: str = "train", print_every_s: float = 15.0, chunk: int | None = None):
+                 label: str = "train", print_every_s: float = 15.0, chunk: int | None = None,
+                 checkpoint: str | None = None):
     """Train every (key, hyper) pair at once from a host loop with progress lines.
 
     ``keys`` (n, 2); ``hyper`` a batch with leading axis n, or None for the config's values.
-    Each call runs ``chunk`` iterations (default: about 20 calls in all). Returns
+    Each call runs ``chunk`` iterations (default: about 20 calls in all). With ``checkpoint``
+    (a .npz path) the state is saved after every chunk and a later call with the same path
+    resumes from it, ending with the same bits as an uninterrupted run. Returns
     ``(result, timing)``: ``result`` equal to ``jax.vmap(train)(keys, hyper)``; ``timing`` with
-    the seconds spent and the aggregate env-steps/s after the first (compiling) call.
+    the seconds spent, the aggregate env-steps/s after the first (compiling) call and the
+    iteration this call resumed from.
     """
     n, total = keys.shape[0], trainer.num_iterations
     chunk = max(1, total // 20) if chunk is None else chunk
@@ -118,14 +123,23 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
     start = time.time()
     state, eval_untrained = init(keys, hyper)
     metrics = allocate(state)
+    resumed_from = 0
+    saved = None if checkpoint is None else load_progress(checkpoint,
+                                                          (state, metrics, eval_untrained))
+    if saved is not None:
+        (state, metrics, eval_untrained), position = saved
+        resumed_from = position["next_iteration"]
+        say(f"{label}: resumed from {checkpoint} at iteration {resumed_from}/{total}")
     jax.block_until_ready(state)
     init_s = time.time() - start
-    last_print, first_done, first_stop = start, None, None
-    for begin in range(0, total, chunk):
+    last_print, first_done, first_stop = start, None, resumed_from
+    for begin in range(resumed_from, total, chunk):
         stop = min(begin + chunk, total)
         state, metrics = run(state, metrics, jnp.asarray(begin, jnp.int32),
                              jnp.asarray(stop, jnp.int32))
         jax.block_until_ready(metrics)
+        if checkpoint is not None:
+            save_progress(checkpoint, (state, metrics, eval_untrained), {"next_iteration": stop})
         now = time.time()
         if first_done is None:
             first_done, first_stop = now, stop
@@ -138,8 +152,9 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
                 f"{rate:,.0f} env-steps/s, {now - start:.0f} s elapsed" + _latest_text(latest))
             last_print = now
     end = time.time()
+    first_done = end if first_done is None else first_done
     timing = {"train_seconds": end - start, "init_seconds": init_s,
-              "first_call_seconds": first_done - start - init_s,
+              "first_call_seconds": first_done - start - init_s, "resumed_from": resumed_from,
               "env_steps_per_model": trainer.env_steps_init
               + total * trainer.env_steps_per_iteration,
               "env_steps_per_s": ((total - first_stop) * trainer.env_steps_per_iteration * n

@@ -77,6 +77,10 @@ class SACConfig(PresetConfig):
         "quick": {"total_timesteps": 40_000, "learning_starts": 2_000, "buffer_size": 40_000,
                   "hidden": (64, 64), "batch_size": 128, "steps_per_iteration": 1000,
                   "eval_every": 10, "eval_steps": 500},
+        # Seconds: smoke runs of the whole pipeline (tests); the policy barely moves.
+        "tiny": {"total_timesteps": 1_200, "learning_starts": 200, "buffer_size": 1_200,
+                 "hidden": (32, 32), "batch_size": 32, "steps_per_iteration": 100,
+                 "eval_every": 5, "eval_targets": 1, "eval_steps": 200},
     }
 
     @property

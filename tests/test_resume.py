@@ -1,0 +1,117 @@
+"""Interrupted work is not lost: training resumes from its last chunk with the same bits, run
+fingerprints follow the configuration, and a sweep killed with SIGKILL and run again ends with
+the numbers of a sweep that was never interrupted."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from experiments.controllers import get_controller
+from x8jax import make_params
+from x8jax.agents import ppo
+from x8jax.agents.common import run_training
+from x8jax.agents.resume import load_progress, save_progress
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+KEYS = jnp.stack([jax.random.PRNGKey(1), jax.random.PRNGKey(2)])
+
+
+class Interrupted(Exception):
+    pass
+
+
+def stop_after(calls: int):
+    """A progress callback that interrupts training on its ``calls``-th line."""
+    seen = []
+
+    def progress(line):
+        seen.append(line)
+        if len(seen) == calls:
+            raise Interrupted(line)
+    return progress
+
+
+def test_training_resumes_from_its_last_chunk_with_the_same_bits(tmp_path):
+    trainer = ppo.make_trainer(ppo.PPOConfig.preset("tiny"), make_params("nominal", max_steps=300))
+    reference, _ = run_training(trainer, KEYS, progress=None, chunk=2)
+    path = str(tmp_path / "training.npz")
+    with pytest.raises(Interrupted):
+        run_training(trainer, KEYS, progress=stop_after(2), print_every_s=0.0, chunk=2,
+                     checkpoint=path)
+    with np.load(path) as saved:  # two chunks of two iterations were saved
+        assert json.loads(saved["position"].tobytes()) == {"next_iteration": 4}
+    resumed, timing = run_training(trainer, KEYS, progress=None, chunk=3, checkpoint=path)
+    assert timing["resumed_from"] == 4
+    for a, b in zip(jax.tree.leaves(reference), jax.tree.leaves(resumed)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_progress_of_another_run_is_refused(tmp_path):
+    path = str(tmp_path / "p.npz")
+    save_progress(path, {"a": jnp.zeros(3), "b": jnp.ones((2, 2))}, {"next_iteration": 1})
+    with pytest.raises(ValueError, match="float32\\[3\\].*needs float32\\[4\\]"):
+        load_progress(path, {"a": jnp.zeros(4), "b": jnp.ones((2, 2))})
+    with pytest.raises(ValueError, match="holds 2 arrays, this run needs 1"):
+        load_progress(path, {"a": jnp.zeros(3)})
+    assert load_progress(str(tmp_path / "none.npz"), {"a": jnp.zeros(3)}) is None
+
+
+def test_fingerprint_follows_config_seeds_and_training_scenario():
+    ppo_controller = get_controller("ppo")
+    nominal = make_params("nominal")
+
+    def fingerprint(variant="base", preset="tiny", params=nominal, seeds=2):
+        return ppo_controller.setup(variant, preset, params, seeds).fingerprint()
+
+    assert fingerprint() == fingerprint()
+    others = [fingerprint(variant="caps"), fingerprint(variant="avp"), fingerprint(preset="quick"),
+              fingerprint(seeds=3), fingerprint(params=make_params("turbulence_mix")),
+              fingerprint(params=nominal.replace(max_steps=1000))]
+    assert len({fingerprint(), *others}) == 1 + len(others)
+
+
+def sweep_command(out):
+    return [sys.executable, "-m", "experiments", "run", "nominal", "--algos", "pid,ppo,sac",
+            "--preset", "tiny", "--out", str(out)]
+
+
+def numbers(out):
+    """Every record's key and measured values (times and paths left out)."""
+    records = json.loads((out / "summary.json").read_text())
+    keep = ("rmse", "fluct", "roll_rmse", "pitch_rmse", "rmse_per_seed", "n_out_of_bounds")
+    return {(r["controller"], r["variant"], r["config_id"], r["refs"]):
+            {k: r[k] for k in keep if k in r} for r in records}
+
+
+def test_sigkill_mid_sweep_then_rerun_gives_the_uninterrupted_numbers(tmp_path):
+    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jax-cache"),
+           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "PYTHONPATH": ROOT}
+    whole, broken = tmp_path / "whole", tmp_path / "broken"
+    subprocess.run(sweep_command(whole), cwd=ROOT, env=env, check=True, capture_output=True)
+
+    proc = subprocess.Popen(sweep_command(broken), cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    summary = broken / "summary.json"
+    while not (summary.exists() and len(json.loads(summary.read_text() or "[]")) >= 4):
+        assert proc.poll() is None and time.time() < deadline, "sweep ended before the kill"
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    partial = numbers(broken)
+    assert 4 <= len(partial) < 9  # killed mid-sweep: PID done, the agents not all
+
+    rerun = subprocess.run(sweep_command(broken), cwd=ROOT, env=env, check=True,
+                           capture_output=True, text=True)
+    assert "pid/base: all 3 done, skipped" in rerun.stdout
+    assert numbers(broken) == numbers(whole)
+    assert all(numbers(broken)[k] == v for k, v in partial.items())
