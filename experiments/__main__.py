@@ -27,19 +27,16 @@ def main(argv=None) -> int:
     run.add_argument("--algos", default=None, help=f"comma list of {', '.join(CONTROLLERS)}")
     run.add_argument("--variants", default=None, help="comma list, e.g. base,caps,avp")
     run.add_argument("--dry-run", action="store_true", help="list the runs and stop")
-    lst = sub.add_parser("list", help="list sweeps, presets and the runs they expand to")
+    lst = sub.add_parser("list", help="list sweeps, presets, the runs they expand to and "
+                                      "their estimated cost on this device")
     lst.add_argument("sweep", nargs="?", default=None)
+    lst.add_argument("--preset", default=None, help="estimate one preset (default: all)")
     args = parser.parse_args(argv)
 
     try:
         if args.command == "list":
-            for name in ([args.sweep] if args.sweep else sorted(SWEEPS)):
-                runs = expand(name)
-                print(f"{name}: {len(runs)} run(s)")
-                for r in runs:
-                    print(f"  {r.controller}/{r.variant} trained on {r.train_scenario}: "
-                          f"{len(r.evaluations)} evaluation(s)")
-            print("presets:", ", ".join(f"{k} ({v['description']})" for k, v in PRESETS.items()))
+            list_sweeps([args.sweep] if args.sweep else sorted(SWEEPS),
+                        [args.preset] if args.preset else list(PRESETS))
             return 0
         if args.preset not in PRESETS:
             raise ValueError(f"unknown preset {args.preset!r}; choose one of {sorted(PRESETS)}")
@@ -58,6 +55,44 @@ def main(argv=None) -> int:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+
+
+def list_sweeps(names, presets) -> None:
+    """Each sweep's runs with the estimated wall time per preset on the current device."""
+    import jax
+    from experiments.controllers import get_controller
+    from experiments.costs import CPU, estimate, format_seconds
+    from x8jax import make_params
+
+    for preset in presets:
+        if preset not in PRESETS:
+            raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+    platform = jax.devices()[0].platform
+    print(f"estimates for this device ({platform}; measured on a {CPU} where it says cpu), "
+          f"per preset: {', '.join(presets)}")
+    for name in names:
+        runs = expand(name)
+        totals = dict.fromkeys(presets, 0.0)
+        lines = []
+        for r in runs:
+            controller = get_controller(r.controller)
+            cells = []
+            for preset in presets:
+                n_seeds = PRESETS[preset]["seeds"] if controller.trained else 1
+                seconds, text = estimate(platform, controller, r.variant, preset,
+                                         make_params(r.train_scenario), n_seeds,
+                                         len(r.evaluations))
+                totals[preset] = None if seconds is None or totals[preset] is None else (
+                    totals[preset] + seconds)
+                cells.append(f"{preset} {text}")
+            lines.append(f"  {r.controller}/{r.variant} trained on {r.train_scenario}: "
+                         f"{len(r.evaluations)} evaluation(s); " + ", ".join(cells))
+        total = ", ".join(f"{p} {'?' if t is None else '~' + format_seconds(t)}"
+                          for p, t in totals.items())
+        print(f"{name}: {len(runs)} run(s); total {total}")
+        print("\n".join(lines))
+    print("presets:", ", ".join(f"{k} ({v['description']}, {v['seeds']} seed(s))"
+                                for k, v in PRESETS.items()))
 
 
 if __name__ == "__main__":

@@ -71,6 +71,7 @@ class Controller:
     policy: Callable  # config -> Policy
     # (setup, variant, run_dir, progress) -> (params_batch, extras dict, curves dict of arrays)
     train: Callable | None = None
+    budget: Callable = lambda setup: 0  # setup -> training env steps per seed
 
 
 def obtain(controller: Controller, setup: Setup, variant: str, run_dir: str, progress):
@@ -109,7 +110,7 @@ def pid_setup(variant, preset, train_params, n_seeds):
 # TD-MPC2: the sweep's preset names map to the agent's presets; TDMPC2_OVERRIDES (field ->
 # value) changes the chosen preset, e.g. a shorter budget: {"total_steps": 40_000}. Model i
 # trains from jax.random.split(PRNGKey(0), n)[i].
-TDMPC2_PRESETS = {"tiny": "tiny", "quick": "small", "paper": "paper"}
+TDMPC2_PRESETS = {"tiny": "tiny", "quick": "quick", "paper": "paper"}
 TDMPC2_OVERRIDES: dict = {}
 
 
@@ -136,7 +137,8 @@ def tdmpc2_train(setup, variant, run_dir, progress):
     start = time.time()
     state, history = tdmpc2.train_seeds(config, setup.train_params,
                                         jax.random.split(jax.random.PRNGKey(0), n),
-                                        progress=progress)
+                                        progress=progress,
+                                        checkpoint=os.path.join(run_dir, "training.npz"))
     train_seconds = time.time() - start
     prior = [evaluate_policy(tdmpc2.prior_policy(config), state.params, make_params("nominal"),
                              refs) for refs in ("easy", "medium")]
@@ -178,14 +180,21 @@ def model_free_setup(algo, variant, preset, train_params, n_seeds):
     return Setup(config, train_params, tuple(model_free_seed(i) for i in range(n_seeds)))
 
 
+def trainer_steps(trainer) -> int:
+    return trainer.env_steps_init + trainer.num_iterations * trainer.env_steps_per_iteration
+
+
+def model_free_budget(algo, setup) -> int:
+    return trainer_steps(model_free_module(algo).make_trainer(setup.config, setup.train_params))
+
+
 def model_free_train(algo, setup, variant, run_dir, progress):
     """PPO or SAC trained on every seed in one program, saving progress after each chunk;
     extras record budget, time and throughput."""
     from x8jax.agents.common import run_training
     trainer = model_free_module(algo).make_trainer(setup.config, setup.train_params)
-    steps = trainer.env_steps_init + trainer.num_iterations * trainer.env_steps_per_iteration
-    progress(f"  {algo}/{variant}: {steps:,} env steps x {len(setup.seeds)} seed(s) in one "
-             f"program")
+    progress(f"  {algo}/{variant}: {trainer_steps(trainer):,} env steps x {len(setup.seeds)} "
+             f"seed(s) in one program")
     result, timing = run_training(trainer, jnp.stack([jax.random.PRNGKey(s) for s in setup.seeds]),
                                   progress=progress, label=f"  {algo}/{variant}",
                                   checkpoint=os.path.join(run_dir, "training.npz"))
@@ -220,10 +229,12 @@ CONTROLLERS = {
     **{algo: Controller(algo, ("base", "caps", "avp"), trained=True,
                         setup=functools.partial(model_free_setup, algo),
                         policy=functools.partial(agent_policy, algo),
-                        train=functools.partial(model_free_train, algo))
+                        train=functools.partial(model_free_train, algo),
+                        budget=functools.partial(model_free_budget, algo))
        for algo in ("ppo", "sac")},
     "tdmpc2": Controller("tdmpc2", ("base", "avp", "caps"), trained=True, setup=tdmpc2_setup,
-                         policy=functools.partial(agent_policy, "tdmpc2"), train=tdmpc2_train),
+                         policy=functools.partial(agent_policy, "tdmpc2"), train=tdmpc2_train,
+                         budget=lambda setup: setup.config.total_steps),
 }
 
 

@@ -47,3 +47,15 @@ def test_run_pid_writes_summary_and_rerun_skips(tmp_path, capsys):
     assert main(["run", "pid", "--out", str(out_dir)]) == 0
     assert "skipped" in capsys.readouterr().out
     assert json.loads((out_dir / "summary.json").read_text()) == records
+
+
+def test_list_gives_runs_and_cost_estimates_per_preset(capsys):
+    assert main(["list", "paper"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("estimates for this device (cpu")
+    assert "paper: 15 run(s); total" in out and "ppo/caps trained on gusts_mix" in out
+    ppo_paper = next(line for line in out.splitlines() if "ppo/base trained on nominal" in line)
+    minutes = float(ppo_paper.split("paper ~")[1].split(" min")[0])
+    assert 1 <= minutes <= 15  # 750k steps x 5 seeds at the measured rate, plus evaluation
+    assert main(["list", "--preset", "huge"]) == 2
+    assert "unknown preset 'huge'" in capsys.readouterr().err

@@ -2,5 +2,6 @@
 -> train(key, hyper=None)``, trained for all seeds at once with ``jax.jit(jax.vmap(train))``.
 
 Modules: `ppo`, `sac`; shared pieces in `networks`, `normalization`, `replay`, `common`;
-`checkpoint` saves and loads trained policies with their config.
+`checkpoint` saves and loads trained policies (PPO, SAC, TD-MPC2) with their config; `resume`
+saves training progress between chunks so an interrupted run resumes with the same bits.
 """

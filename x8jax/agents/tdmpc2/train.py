@@ -25,6 +25,7 @@ import numpy as np
 import optax
 from flax import struct
 
+from x8jax.agents.resume import load_progress, save_progress
 from x8jax.agents.tdmpc2 import world_model as wm
 from x8jax.agents.tdmpc2.config import TDMPC2Config
 from x8jax.agents.tdmpc2.losses import Batch, policy_loss, world_model_loss
@@ -272,11 +273,13 @@ def summarize(phase: str, metrics, seconds: float) -> dict:
 
 
 def train_seeds(config: TDMPC2Config, env_params: EnvParams, keys, chunk_steps: int = 5000,
-                progress: Callable | None = print):
+                progress: Callable | None = print, checkpoint: str | None = None):
     """Train ``keys`` (seeds, 2) seeds vmapped, in chunks of ``chunk_steps`` steps or updates.
 
     Returns (final TrainState with a leading seed axis, per-chunk summaries); the state equals
-    ``jax.vmap(make_train(config, env_params))(keys)``'s.
+    ``jax.vmap(make_train(config, env_params))(keys)``'s. With ``checkpoint`` (a .npz path) the
+    state and summaries are saved after every chunk, and a call with the same path resumes
+    after the last saved chunk, with the same final bits.
     """
     if chunk_steps < 1:
         raise ValueError(f"chunk_steps must be at least 1, got {chunk_steps}")
@@ -284,12 +287,21 @@ def train_seeds(config: TDMPC2Config, env_params: EnvParams, keys, chunk_steps: 
     log = progress or (lambda *_: None)
     n_seeds = int(np.shape(keys)[0])
     start = time.time()
-    history = []
     state = phases.init(jnp.asarray(keys), env_params)
-
-    def run(phase, fn, first, last):
-        nonlocal state
-        done = first
+    schedule = [("seed", phases.collect_seed, 0, config.seed_steps),
+                ("burst", phases.seed_updates, 0, config.seed_steps),
+                ("online", phases.online, config.seed_steps, config.total_steps)]
+    position = {"phase": 0, "done": 0, "history": []}
+    saved = None if checkpoint is None else load_progress(checkpoint, state)
+    if saved is not None:
+        state, position = saved
+        log(f"  tdmpc2: resumed from {checkpoint} in phase {schedule[position['phase']][0]} at "
+            f"{position['done']:,}")
+    history = position["history"]
+    for index, (phase, fn, first, last) in enumerate(schedule):
+        if index < position["phase"]:
+            continue
+        done = position["done"] if index == position["phase"] else first
         while done < last:
             count = min(chunk_steps, last - done)
             t0 = time.time()
@@ -297,15 +309,15 @@ def train_seeds(config: TDMPC2Config, env_params: EnvParams, keys, chunk_steps: 
             jax.block_until_ready(metrics)
             done += count
             summary = {**summarize(phase, metrics, time.time() - t0), "steps": done}
-            history.append(summary)
+            history.append({k: v if isinstance(v, (str, int, type(None))) else float(v)
+                            for k, v in summary.items()})
+            if checkpoint is not None:
+                save_progress(checkpoint, state, {"phase": index, "done": done,
+                                                  "history": history})
             text = "  ".join(f"{k} {summary[k]:.4g}" for k in
                              ("return", "mean_reward", "model_loss", "value_loss", "pi_loss",
                               "q_scale") if summary.get(k) is not None)
             log(f"  tdmpc2 {phase}: {done:,}/{config.total_steps:,}  "
                 f"{count * n_seeds / summary['seconds']:,.1f} seed-steps/s  {text}  "
                 f"({time.time() - start:.0f} s elapsed)")
-
-    run("seed", phases.collect_seed, 0, config.seed_steps)
-    run("burst", phases.seed_updates, 0, config.seed_steps)
-    run("online", phases.online, config.seed_steps, config.total_steps)
     return state, history

@@ -1,0 +1,52 @@
+"""Estimated wall time of a sweep's runs, from throughputs measured on this project's machines.
+
+``MEASURED[(platform, controller, preset)]`` holds what one run of that kind cost where it was
+measured: the aggregate training rate (env-steps/s over all seeds, updates and planning
+included, at the preset's seed count), the seconds to compile before training starts, and
+the seconds per evaluation setting (25 targets x 2000 steps for every seed). A run's estimate is
+``compile + steps x seeds / rate + evaluations x per-evaluation``; runs with no measurement for
+the current platform say so instead of guessing. Where each figure comes from is noted beside it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class Cost:
+    rate: float | None  # aggregate training env-steps/s (None: nothing to train)
+    compile_s: float
+    eval_s: float  # per evaluation setting
+    source: str
+
+
+# 2-core x86_64 CPU, jax 0.10.2, float32, 2026-12-14 (shared with other jobs: upper bounds).
+CPU = "2-core x86_64 CPU"
+MEASURED = {
+    ("cpu", "pid", "any"): Cost(None, 4.0, 0.1, "run pid"),
+    ("cpu", "ppo", "paper"): Cost(19_089, 30.0, 3.0, "run nominal --preset paper, 5 seeds"),
+    ("cpu", "ppo", "tiny"): Cost(13_000, 25.0, 3.0, "run nominal --preset tiny, 1 seed"),
+    ("cpu", "sac", "quick"): Cost(1_484, 25.0, 6.0, "run nominal --preset quick, 2 seeds"),
+    ("cpu", "sac", "tiny"): Cost(1_967, 28.0, 6.0, "run nominal --preset tiny, 1 seed"),
+}
+
+
+def estimate(platform: str, controller, variant: str, preset: str, train_params, n_seeds: int,
+             n_evals: int):
+    """``(seconds or None, text)`` for one run on ``platform``."""
+    cost = MEASURED.get((platform, controller.name, preset if controller.trained else "any"))
+    if cost is None:
+        return None, f"not measured on {platform}"
+    steps = controller.budget(controller.setup(variant, preset, train_params, n_seeds))
+    train_s = 0.0 if cost.rate is None else steps * n_seeds / cost.rate
+    seconds = cost.compile_s + train_s + n_evals * cost.eval_s
+    return seconds, f"~{format_seconds(seconds)}"
+
+
+def format_seconds(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
