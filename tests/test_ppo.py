@@ -132,3 +132,7 @@ def test_experiments_command_trains_and_records_ppo(tmp_path):
     saved = checkpoint.load_policy(record["policy_path"])
     assert jax.tree.leaves(saved.params)[0].shape[0] == 2
     assert "ppo" in (out / "summary.md").read_text()
+    report = (out / "report.md").read_text()
+    assert "preset `tiny`" in report and "| ppo | base | nominal | 2 | 2,048 |" in report
+    curve = out / "figures" / "learning_eval_rmse_nominal.png"
+    assert f"]({curve.relative_to(out)})" in report and curve.stat().st_size > 10_000
