@@ -4,14 +4,16 @@ smooths, a saved policy evaluates as before, and the experiments command trains 
 import json
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from x8jax import make_params, targets_rad
+from model_free_checks import (check_deterministic_and_bounded, check_frozen_learning_rate,
+                               check_improves, check_same_key_same_result,
+                               check_saved_policy_evaluates_identically, final, models,
+                               module_fixtures)
+from x8jax import make_params
 from x8jax.agents import checkpoint, ppo
-from x8jax.agents.common import run_training, stack_trees, train_from
-from x8jax.evaluate import make_evaluate
+from x8jax.agents.common import run_training
 
 # A short no-wind task: 4 s episodes, 82k steps per model.
 TASK = make_params("nominal", max_steps=400)
@@ -19,46 +21,21 @@ TINY = {"num_envs": 8, "num_steps": 256, "total_timesteps": 8 * 256 * 40, "num_m
         "update_epochs": 10, "eval_every": 10, "eval_steps": 400, "eval_targets": 2,
         "learning_rate": 1e-3}
 CONFIG = ppo.PPOConfig.preset("paper", **TINY)
-SEEDS = (1, 2164)
-CAPS = 300.0  # strong, so that the effect shows within the tiny budget
-# Models trained together: two seeds plain, the same two with CAPS, one with learning rate 0.
-MODELS = [(SEEDS[0], {}), (SEEDS[1], {}), (SEEDS[0], {"caps_lambda": CAPS}),
-          (SEEDS[1], {"caps_lambda": CAPS}), (SEEDS[0], {"learning_rate": 0.0})]
-KEYS = jnp.stack([jax.random.PRNGKey(seed) for seed, _ in MODELS])
-HYPERS = stack_trees([CONFIG.hyper.replace(**changes) for _, changes in MODELS])
+# Models trained together: two seeds plain, the same two with CAPS (strong, so that the effect
+# shows within the tiny budget), the first with learning rate 0.
+KEYS, HYPERS = models(CONFIG, (1, 2164), caps=300.0, frozen_lr="learning_rate")
 
 
-@pytest.fixture(scope="module")
-def trainer():
-    return ppo.make_trainer(CONFIG, TASK)
-
-
-@pytest.fixture(scope="module")
-def train_all(trainer):
-    return jax.jit(jax.vmap(train_from(trainer)))
-
-
-@pytest.fixture(scope="module")
-def together(train_all):
-    return jax.device_get(train_all(KEYS, HYPERS))
-
-
-def final(result, name):
-    return np.asarray(result["metrics"][name])[:, -1]
+trainer, trained, together = module_fixtures(lambda: ppo.make_trainer(CONFIG, TASK), KEYS,
+                                             HYPERS)
 
 
 def test_training_improves_on_the_untrained_policy(together):
-    untrained = np.asarray(together["eval_untrained"]["eval_rmse"])
-    trained = final(together, "eval_rmse")
-    assert np.all(trained[:2] < 0.6 * untrained[:2]), (trained, untrained)
+    check_improves(together, 0.6)
 
 
 def test_learning_rate_is_swept_per_model(together):
-    """The model with learning rate 0 keeps its initial policy; the others moved."""
-    untrained = np.asarray(together["eval_untrained"]["eval_rmse"])
-    trained = final(together, "eval_rmse")
-    assert trained[4] == pytest.approx(untrained[4], abs=1e-6)
-    assert abs(trained[0] - untrained[0]) > 0.05
+    check_frozen_learning_rate(together, moved_by=0.05)
 
 
 def test_caps_lowers_the_actuation_fluctuation(together):
@@ -67,10 +44,8 @@ def test_caps_lowers_the_actuation_fluctuation(together):
     assert np.all(final(together, "caps_loss")[2:4] < final(together, "caps_loss")[0:2])
 
 
-def test_same_key_same_result(train_all, together):
-    again = jax.device_get(train_all(KEYS, HYPERS))
-    for a, b in zip(jax.tree.leaves(together), jax.tree.leaves(again)):
-        np.testing.assert_array_equal(a, b)
+def test_same_key_same_result(trained):
+    check_same_key_same_result(trained[0], KEYS, HYPERS, trained[1])
 
 
 def test_a_seed_trained_alone_matches_it_trained_with_others(trainer, together):
@@ -94,27 +69,11 @@ def test_a_seed_trained_alone_matches_it_trained_with_others(trainer, together):
 
 
 def test_policy_is_deterministic_and_clipped(together):
-    params = jax.tree.map(lambda x: x[0], together["policy_params"])
-    obs = jnp.linspace(-3.0, 3.0, 14) * 20.0
-    a1, _ = ppo.POLICY.act(params, (), obs, jax.random.PRNGKey(0))
-    a2, _ = ppo.POLICY.act(params, (), obs, jax.random.PRNGKey(1))
-    np.testing.assert_array_equal(a1, a2)
-    assert a1.shape == (2,) and np.all(np.abs(np.asarray(a1)) <= 1.0)
+    check_deterministic_and_bounded(ppo.POLICY, together)
 
 
 def test_saved_policy_evaluates_identically(together, tmp_path):
-    params = jax.tree.map(lambda x: x[:2], together["policy_params"])
-    checkpoint.save_policy(str(tmp_path), "ppo", CONFIG, params, {"variant": "base"})
-    saved = checkpoint.load_policy(str(tmp_path))
-    assert saved.config == CONFIG and saved.metadata == {"variant": "base"}
-    evaluate = make_evaluate(saved.policy, 300)
-    targets, key = jnp.asarray(targets_rad("easy")[:3]), jax.random.PRNGKey(0)
-    before = jax.device_get(evaluate(params, TASK, targets, key))
-    after = jax.device_get(evaluate(saved.params, TASK, targets, key))
-    for name in before:
-        np.testing.assert_array_equal(before[name], after[name])
-    with pytest.raises(ValueError, match="no saved policy"):
-        checkpoint.load_policy(str(tmp_path / "missing"))
+    check_saved_policy_evaluates_identically("ppo", ppo.POLICY, CONFIG, together, TASK, tmp_path)
 
 
 def test_experiments_command_trains_and_records_ppo(tmp_path):

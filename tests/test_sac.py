@@ -6,10 +6,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from model_free_checks import (check_deterministic_and_bounded, check_frozen_learning_rate,
+                               check_improves, check_same_key_same_result,
+                               check_saved_policy_evaluates_identically, final, models,
+                               module_fixtures)
 from x8jax import AttitudeEnv, fixed_target, make_params, targets_rad
-from x8jax.agents import checkpoint, sac
-from x8jax.agents.common import run_training, stack_trees, train_from
-from x8jax.evaluate import make_evaluate
+from x8jax.agents import sac
+from x8jax.agents.common import run_training
 from x8jax.params import DEG
 
 # A short no-wind task: 4 s episodes, targets of the easy class, 10k steps per model.
@@ -19,45 +22,21 @@ CONFIG = sac.SACConfig.preset("paper", hidden=(64, 64), batch_size=128, learning
                               total_timesteps=10_000, buffer_size=10_000,
                               steps_per_iteration=500, eval_every=4, eval_steps=400,
                               eval_targets=2)
-SEEDS = (1, 2164)
-CAPS = 1000.0  # strong: the plain policy is still smooth at this budget
-# Models trained together: two seeds plain, the same two with CAPS, one with policy lr 0.
-MODELS = [(SEEDS[0], {}), (SEEDS[1], {}), (SEEDS[0], {"caps_lambda": CAPS}),
-          (SEEDS[1], {"caps_lambda": CAPS}), (SEEDS[0], {"policy_lr": 0.0})]
-KEYS = jnp.stack([jax.random.PRNGKey(seed) for seed, _ in MODELS])
-HYPERS = stack_trees([CONFIG.hyper.replace(**changes) for _, changes in MODELS])
+# Models trained together: two seeds plain, the same two with CAPS (strong: the plain policy is
+# still smooth at this budget), the first with policy learning rate 0.
+KEYS, HYPERS = models(CONFIG, (1, 2164), caps=1000.0, frozen_lr="policy_lr")
 
 
-@pytest.fixture(scope="module")
-def trainer():
-    return sac.make_trainer(CONFIG, TASK)
-
-
-@pytest.fixture(scope="module")
-def train_all(trainer):
-    return jax.jit(jax.vmap(train_from(trainer)))
-
-
-@pytest.fixture(scope="module")
-def together(train_all):
-    return jax.device_get(train_all(KEYS, HYPERS))
-
-
-def final(result, name):
-    return np.asarray(result["metrics"][name])[:, -1]
+trainer, trained, together = module_fixtures(lambda: sac.make_trainer(CONFIG, TASK), KEYS,
+                                             HYPERS)
 
 
 def test_training_improves_on_the_untrained_policy(together):
-    untrained = np.asarray(together["eval_untrained"]["eval_rmse"])
-    trained = final(together, "eval_rmse")
-    assert np.all(trained[:2] < 0.8 * untrained[:2]), (trained, untrained)
+    check_improves(together, 0.8)
 
 
 def test_policy_learning_rate_is_swept_per_model(together):
-    untrained = np.asarray(together["eval_untrained"]["eval_rmse"])
-    trained = final(together, "eval_rmse")
-    assert trained[4] == pytest.approx(untrained[4], abs=1e-6)
-    assert abs(trained[0] - untrained[0]) > 0.1
+    check_frozen_learning_rate(together, moved_by=0.1)
 
 
 def observations_along(params, target, steps=400):
@@ -88,10 +67,8 @@ def test_caps_lowers_the_actuation_fluctuation(together):
     assert np.all(final(together, "caps_loss")[2:4] < 0.1 * final(together, "caps_loss")[0:2])
 
 
-def test_same_key_same_result(train_all, together):
-    again = jax.device_get(train_all(KEYS, HYPERS))
-    for a, b in zip(jax.tree.leaves(together), jax.tree.leaves(again)):
-        np.testing.assert_array_equal(a, b)
+def test_same_key_same_result(trained):
+    check_same_key_same_result(trained[0], KEYS, HYPERS, trained[1])
 
 
 def test_a_seed_trained_alone_matches_it_trained_with_others(trainer, together):
@@ -106,22 +83,8 @@ def test_a_seed_trained_alone_matches_it_trained_with_others(trainer, together):
 
 
 def test_policy_is_deterministic_and_bounded(together):
-    params = jax.tree.map(lambda x: x[0], together["policy_params"])
-    obs = jnp.linspace(-3.0, 3.0, 14) * 20.0
-    a1, _ = sac.POLICY.act(params, (), obs, jax.random.PRNGKey(0))
-    a2, _ = sac.POLICY.act(params, (), obs, jax.random.PRNGKey(1))
-    np.testing.assert_array_equal(a1, a2)
-    assert a1.shape == (2,) and np.all(np.abs(np.asarray(a1)) <= 1.0)
+    check_deterministic_and_bounded(sac.POLICY, together)
 
 
 def test_saved_policy_evaluates_identically(together, tmp_path):
-    params = jax.tree.map(lambda x: x[:2], together["policy_params"])
-    checkpoint.save_policy(str(tmp_path), "sac", CONFIG, params)
-    saved = checkpoint.load_policy(str(tmp_path))
-    assert saved.config == CONFIG and saved.policy is sac.POLICY
-    evaluate = make_evaluate(saved.policy, 300)
-    targets, key = jnp.asarray(targets_rad("easy")[:3]), jax.random.PRNGKey(0)
-    before = jax.device_get(evaluate(params, TASK, targets, key))
-    after = jax.device_get(evaluate(saved.params, TASK, targets, key))
-    for name in before:
-        np.testing.assert_array_equal(before[name], after[name])
+    check_saved_policy_evaluates_identically("sac", sac.POLICY, CONFIG, together, TASK, tmp_path)
