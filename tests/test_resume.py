@@ -75,6 +75,25 @@ def test_tdmpc2_resumes_from_its_last_chunk_with_the_same_bits(tmp_path):
     assert strip(resumed_history) == strip(history)
 
 
+def test_a_saved_tdmpc2_planner_plans_as_before(tmp_path):
+    """The world model (layers in tuples) survives the policy format; the planner loaded from it
+    gives the same actions and mean."""
+    from x8jax.agents import checkpoint
+    from x8jax.env import ACTION_SIZE, OBS_SIZE
+    config = tdmpc2.get_config("tiny")
+    params = jax.vmap(lambda k: tdmpc2.init_params(config, k, OBS_SIZE, ACTION_SIZE))(
+        jax.random.split(jax.random.PRNGKey(0), 2))
+    checkpoint.save_policy(str(tmp_path), "tdmpc2", config, params)
+    saved = checkpoint.load_policy(str(tmp_path))
+    assert saved.config == config
+    obs, key = jnp.linspace(-1.0, 1.0, OBS_SIZE), jax.random.PRNGKey(3)
+    act = jax.jit(lambda p: saved.policy.act(jax.tree.map(lambda x: x[1], p),
+                                             saved.policy.init(key), obs, key))
+    for a, b in zip(jax.tree.leaves(act(params)), jax.tree.leaves(act(saved.params)),
+                    strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_progress_of_another_run_is_refused(tmp_path):
     path = str(tmp_path / "p.npz")
     save_progress(path, {"a": jnp.zeros(3), "b": jnp.ones((2, 2))}, {"next_iteration": 1})

@@ -66,12 +66,22 @@ def save_policy(path: str, algorithm: str, config, params_batch, metadata: dict 
         raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {sorted(ALGORITHMS)}")
     os.makedirs(path, exist_ok=True)
     with open(os.path.join(path, "params.msgpack"), "wb") as f:
-        f.write(serialization.msgpack_serialize(jax.device_get(params_batch)))
+        f.write(serialization.msgpack_serialize(as_lists(jax.device_get(params_batch))))
     header = {"format": FORMAT, "version": VERSION, "algorithm": algorithm,
               "config": config_to_dict(config), "metadata": metadata or {}}
     with open(os.path.join(path, "policy.json"), "w") as f:
         json.dump(header, f, indent=1)
     return path
+
+
+def as_lists(tree):
+    """Tuples inside nested dicts and lists as lists: msgpack stores lists but not tuples, and
+    every policy reads a list of layers as it reads a tuple."""
+    if isinstance(tree, dict):
+        return {k: as_lists(v) for k, v in tree.items()}
+    if isinstance(tree, (list, tuple)):
+        return [as_lists(v) for v in tree]
+    return tree
 
 
 def load_policy(path: str) -> SavedPolicy:
