@@ -40,7 +40,6 @@ def main(argv=None) -> int:
             return 0
         if args.preset not in PRESETS:
             raise ValueError(f"unknown preset {args.preset!r}; choose one of {sorted(PRESETS)}")
-        seeds = PRESETS[args.preset]["seeds"] if args.seeds is None else args.seeds
         algos, variants = csv_list(args.algos), csv_list(args.variants)
         runs = expand(args.sweep, algos, variants)
         if args.dry_run:
@@ -49,7 +48,7 @@ def main(argv=None) -> int:
                       + ", ".join(f"{e.scenario}/{e.level}/{e.refs}" for e in r.evaluations))
             return 0
         from experiments.runner import run_sweep  # imports JAX work only when running
-        run_sweep(args.sweep, args.out or f"results/{args.sweep}", args.preset, seeds, algos,
+        run_sweep(args.sweep, args.out or f"results/{args.sweep}", args.preset, args.seeds, algos,
                   variants)
         return 0
     except ValueError as error:
@@ -62,6 +61,7 @@ def list_sweeps(names, presets) -> None:
     import jax
     from experiments.controllers import get_controller
     from experiments.costs import CPU, estimate, format_seconds
+    from experiments.presets import seeds_for
     from x8jax import make_params
 
     for preset in presets:
@@ -78,7 +78,7 @@ def list_sweeps(names, presets) -> None:
             controller = get_controller(r.controller)
             cells = []
             for preset in presets:
-                n_seeds = PRESETS[preset]["seeds"] if controller.trained else 1
+                n_seeds = seeds_for(preset, controller)
                 seconds, text = estimate(platform, controller, r.variant, preset,
                                          make_params(r.train_scenario), n_seeds,
                                          len(r.evaluations))
@@ -91,7 +91,9 @@ def list_sweeps(names, presets) -> None:
                           for p, t in totals.items())
         print(f"{name}: {len(runs)} run(s); total {total}")
         print("\n".join(lines))
-    print("presets:", ", ".join(f"{k} ({v['description']}, {v['seeds']} seed(s))"
+    print("presets:", ", ".join(f"{k} ({v['description']}, {v['seeds']} seed(s)"
+                                + "".join(f"; {c} {n}" for c, n in
+                                          v.get("seeds_per_controller", {}).items()) + ")"
                                 for k, v in PRESETS.items()))
 
 

@@ -7,6 +7,20 @@ this table holds what the sweep itself needs.
 
 PRESETS = {
     "tiny": {"seeds": 1, "description": "smoke run of the pipeline; numbers meaningless"},
-    "quick": {"seeds": 2, "description": "small budgets for a laptop CPU; indicative numbers"},
+    # TD-MPC2 plans at every step, in training and in each of its 22 evaluations, so quick
+    # flies one seed of it to keep the paper sweep within 45 minutes on 2 cores.
+    "quick": {"seeds": 2, "seeds_per_controller": {"tdmpc2": 1},
+              "description": "small budgets for a laptop CPU; indicative numbers"},
     "paper": {"seeds": 5, "description": "the paper's budgets (750k steps) and 5 seeds"},
 }
+
+
+def seeds_for(preset: str, controller, requested: int | None = None) -> int:
+    """Seeds trained together for ``controller`` (a `Controller`) under ``preset``: 1 for a
+    controller that is not trained, else ``requested`` (--seeds) or the preset's count."""
+    if not controller.trained:
+        return 1
+    if requested is not None:
+        return requested
+    settings = PRESETS[preset]
+    return settings.get("seeds_per_controller", {}).get(controller.name, settings["seeds"])

@@ -21,6 +21,7 @@ import numpy as np
 
 from experiments.controllers import get_controller, obtain
 from experiments.paper_values import paper_value
+from experiments.presets import seeds_for
 from experiments.sweeps import expand
 from experiments import figures
 from experiments.tables import write_csv, write_markdown, write_report
@@ -89,10 +90,13 @@ def write_figures(out_dir: str, records: list) -> list:
             written.append(path)
     traj_dir = os.path.join(out_dir, "trajectories")
     for name in sorted(os.listdir(traj_dir)) if os.path.isdir(traj_dir) else []:
-        data = np.load(os.path.join(traj_dir, name))
+        source = os.path.join(traj_dir, name)
         path = os.path.join(folder, name.replace(".npz", ".png"))
-        figures.trajectory(data["time_s"], data["attitude"], data["target"], data["surfaces"],
-                           path, title=name.replace(".npz", "").replace("_", " "))
+        if not (os.path.exists(path) and os.path.getmtime(path) >= os.path.getmtime(source)):
+            data = np.load(source)
+            figures.trajectory(data["time_s"], data["attitude"], data["target"],
+                               data["surfaces"], path,
+                               title=name.replace(".npz", "").replace("_", " "))
         written.append(path)
     return written + write_learning_curves(out_dir, records, folder)
 
@@ -134,20 +138,22 @@ def run_directory(out_dir: str, run, preset: str, n_seeds: int, config_id: str) 
                         f"{preset}-{n_seeds}seeds-{config_id}")
 
 
-def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int = 5, algos=None,
-              variants=None, eval_key: int = 0) -> list:
-    if seeds < 1:
+def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None = None,
+              algos=None, variants=None, eval_key: int = 0) -> list:
+    """Run (or resume) ``sweep``; ``seeds`` None trains each controller on its preset count."""
+    if seeds is not None and seeds < 1:
         raise ValueError(f"--seeds must be at least 1, got {seeds}")
     runs = expand(sweep, algos, variants)
     records = load_records(os.path.join(out_dir, "summary.json"))
     done = {record_key(r) for r in records}
     n_evals = sum(len(r.evaluations) for r in runs)
     log(f"sweep {sweep}: {len(runs)} run(s), {n_evals} evaluation(s), preset {preset}, "
-        f"{seeds} seed(s) -> {out_dir}  [{jax.devices()[0].platform}]")
+        f"{'preset' if seeds is None else seeds} seed(s) -> {out_dir}  "
+        f"[{jax.devices()[0].platform}]")
     start, finished = time.time(), 0
     for run in runs:
         controller = get_controller(run.controller)
-        n_seeds = seeds if controller.trained else 1
+        n_seeds = seeds_for(preset, controller, seeds)
         setup = controller.setup(run.variant, preset, make_params(run.train_scenario), n_seeds)
         config_id = setup.fingerprint()
         base = {"controller": run.controller, "variant": run.variant,
