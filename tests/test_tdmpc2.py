@@ -24,6 +24,27 @@ def test_simnorm_groups_are_distributions():
     np.testing.assert_allclose(groups[:, 1], jax.nn.softmax(x.reshape(5, 4, 8)[:, 1]), rtol=1e-6)
 
 
+def test_mish_equals_x_tanh_softplus_and_its_gradient():
+    x = jnp.concatenate([jnp.linspace(-30.0, 30.0, 601), jnp.array([-1e4, 1e4])])
+    np.testing.assert_allclose(wm.mish(x), x * jnp.tanh(jax.nn.softplus(x)), rtol=2e-6,
+                               atol=1e-7)
+    grad = jax.vmap(jax.grad(wm.mish))(x)
+    np.testing.assert_allclose(grad, jax.vmap(jax.grad(jax.nn.mish))(x), rtol=1e-5, atol=1e-6)
+
+
+def test_two_random_heads_are_distinct_heads_of_the_ensemble():
+    heads = {"w": jnp.arange(5.0)}
+    for seed in range(10):
+        chosen = wm.two_random_heads(heads, jax.random.PRNGKey(seed))["w"]
+        assert chosen.shape == (2,) and chosen[0] != chosen[1]
+    drawn = {float(v) for seed in range(40)
+             for v in wm.two_random_heads(heads, jax.random.PRNGKey(seed))["w"]}
+    assert drawn == {0.0, 1.0, 2.0, 3.0, 4.0}
+    pair = {"w": jnp.array([7.0, 8.0])}
+    np.testing.assert_array_equal(wm.two_random_heads(pair, jax.random.PRNGKey(0))["w"],
+                                  pair["w"])
+
+
 def test_encoder_and_dynamics_end_in_simnorm():
     params = wm.init_params(TINY, jax.random.PRNGKey(1), OBS_SIZE, ACTION_SIZE)
     obs = jax.random.normal(jax.random.PRNGKey(2), (3, OBS_SIZE)) * 10
@@ -159,17 +180,16 @@ def env_params():
 
 
 @pytest.fixture(scope="module")
-def seeds_trained_together(env_params):
-    """Two seeds vmapped, run by the host loop in uneven chunks (300, then the rest)."""
-    keys = jax.random.split(jax.random.PRNGKey(42), 2)
-    state, history = tdmpc2.train_seeds(TRAIN_CONFIG, env_params, keys, chunk_steps=300,
-                                        progress=None)
-    return keys, state, history
+def keys():
+    return jax.random.split(jax.random.PRNGKey(42), 3)
 
 
 @pytest.fixture(scope="module")
-def train_alone(env_params):
-    return jax.jit(tdmpc2.make_train(TRAIN_CONFIG, env_params))
+def seeds_trained_together(env_params, keys):
+    """Two seeds vmapped, run by the host loop in uneven chunks (300, then the rest)."""
+    state, history = tdmpc2.train_seeds(TRAIN_CONFIG, env_params, keys[:2], chunk_steps=300,
+                                        progress=None)
+    return state, history
 
 
 def assert_trees_close(a, b, **tolerance):
@@ -178,7 +198,7 @@ def assert_trees_close(a, b, **tolerance):
 
 
 def test_host_loop_reports_every_chunk(seeds_trained_together):
-    _, state, history = seeds_trained_together
+    state, history = seeds_trained_together
     assert [h["phase"] for h in history] == ["seed", "seed", "burst", "burst", "online"]
     assert [h["steps"] for h in history] == [300, 500, 300, 500, 505]
     assert int(state.buffer.count[0]) == TRAIN_CONFIG.total_steps
@@ -187,35 +207,32 @@ def test_host_loop_reports_every_chunk(seeds_trained_together):
 
 def test_chunks_do_not_change_the_result(seeds_trained_together, env_params):
     online = tdmpc2.compiled_phases(TRAIN_CONFIG).online
-    state = seeds_trained_together[1]
+    state = seeds_trained_together[0]
     in_one, _ = online(jax.tree.map(jnp.copy, state), env_params, 12)
     in_two, _ = online(jax.tree.map(jnp.copy, state), env_params, 5)
     in_two, _ = online(in_two, env_params, 7)
     assert_trees_close(in_one, in_two, rtol=0, atol=0)
 
 
-def test_same_key_gives_the_same_result(train_alone, seeds_trained_together):
-    keys = seeds_trained_together[0]
-    first, _ = train_alone(keys[0])
-    again, _ = train_alone(keys[0])
+def test_same_key_gives_the_same_result(seeds_trained_together, env_params, keys):
+    first = seeds_trained_together[0]
+    again, _ = tdmpc2.train_seeds(TRAIN_CONFIG, env_params, keys[:2], progress=None)
     assert_trees_close(first, again, rtol=0, atol=0)
-    other, _ = train_alone(keys[1])
-    assert not np.allclose(first.buffer.obs, other.buffer.obs)
+    assert not np.allclose(first.buffer.obs[0], first.buffer.obs[1])
 
 
-def test_vmapped_seeds_equal_seeds_trained_alone(train_alone, seeds_trained_together):
-    """Equal up to float rounding: vectorised arithmetic rounds a little differently on CPU,
-    and over long runs the planner's discrete choices (top-k, the elite draw) amplify that, so
-    the budget here is the seed steps, the burst and a few planned steps."""
-    keys, together, _ = seeds_trained_together
-    for i in range(2):
-        alone, _ = train_alone(keys[i])
-        seed_i = jax.tree.map(lambda x: x[i], together)
-        assert_trees_close(alone.buffer.obs, seed_i.buffer.obs, rtol=1e-3, atol=1e-4)
-        assert_trees_close(alone.params, seed_i.params, rtol=1e-2, atol=1e-4)
+def test_a_seed_does_not_depend_on_the_seeds_beside_it(seeds_trained_together, env_params,
+                                                       keys):
+    """Seed 0 trained beside seed 1 or beside seed 2 (the same compiled program) ends equal."""
+    together = seeds_trained_together[0]
+    other_partner, _ = tdmpc2.train_seeds(TRAIN_CONFIG, env_params, keys[::2], progress=None)
+    first = lambda tree: jax.tree.map(lambda x: x[0], tree)
+    assert_trees_close(first(together), first(other_partner), rtol=0, atol=0)
+    assert not np.allclose(together.buffer.obs[1], other_partner.buffer.obs[1])
 
 
-def test_training_teaches_the_reward_head_the_task_reward(seeds_trained_together, env_params):
+def test_training_teaches_the_reward_head_the_task_reward(seeds_trained_together, env_params,
+                                                         keys):
     """On fresh random-action transitions, the trained reward head's error falls far below the
     untrained one's (zero output layer: it predicts 0).
 
@@ -223,7 +240,7 @@ def test_training_teaches_the_reward_head_the_task_reward(seeds_trained_together
     reward r_t does not depend on a_t at all (the action acts from the next frame), so the
     planner's choices hinge on small learned differences that need far more data (see
     docs/tdmpc2.md)."""
-    keys, state, _ = seeds_trained_together
+    state = seeds_trained_together[0]
     env = AttitudeEnv()
 
     def transitions(key):
@@ -244,7 +261,7 @@ def test_training_teaches_the_reward_head_the_task_reward(seeds_trained_together
         predicted = wm.two_hot_inv(TRAIN_CONFIG, wm.reward_logits(params, z, action))
         return float(jnp.mean(jnp.abs(predicted - reward)))
 
-    untrained = tdmpc2.compiled_phases(TRAIN_CONFIG).init(keys, env_params).params
+    untrained = tdmpc2.compiled_phases(TRAIN_CONFIG).init(keys[:2], env_params).params
     for i in range(2):
         before = reward_error(jax.tree.map(lambda x: x[i], untrained))
         after = reward_error(jax.tree.map(lambda x: x[i], state.params))

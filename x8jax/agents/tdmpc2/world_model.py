@@ -68,6 +68,21 @@ def simnorm(x, group_size: int):
     return jax.nn.softmax(groups, axis=-1).reshape(x.shape)
 
 
+MISH_LINEAR_ABOVE = 20.0  # tanh(softplus(x)) rounds to 1 beyond this in float32 and float64
+
+
+def mish(x):
+    """x tanh(softplus(x)) with one exp: tanh(log(1 + e)) = n / (n + 2), n = e (e + 2), e = exp(x).
+
+    `jax.nn.mish` spends three transcendentals (exp, log1p, tanh) per element; on a CPU these
+    layers' elementwise work costs more than their matrix products, so this form halves an
+    update. Clamping the exponent keeps n finite; beyond it the factor is 1 to working precision.
+    """
+    e = jnp.exp(jnp.minimum(x, MISH_LINEAR_ABOVE))
+    n = e * (e + 2.0)
+    return x * (n / (n + 2.0))
+
+
 def layer_norm(x, scale, bias):
     mean = x.mean(axis=-1, keepdims=True)
     var = jnp.square(x - mean).mean(axis=-1, keepdims=True)
@@ -102,7 +117,7 @@ def apply_mlp(params, x, out_activation: Callable | None = None, dropout_rate: f
         if i == 0 and dropout_key is not None and dropout_rate > 0:
             keep = jax.random.bernoulli(dropout_key, 1.0 - dropout_rate, x.shape)
             x = jnp.where(keep, x / (1.0 - dropout_rate), 0.0)
-        x = jax.nn.mish(layer_norm(x, layer["ln_scale"], layer["ln_bias"]))
+        x = mish(layer_norm(x, layer["ln_scale"], layer["ln_bias"]))
     out = params["out"]
     x = x @ out["w"] + out["b"]
     if "ln_scale" in out:
@@ -171,8 +186,15 @@ def q_logits_all(q_params, z, action, dropout_rate: float = 0.0, dropout_key=Non
 
 
 def two_random_heads(q_params, key):
-    """Two distinct heads of the ensemble, drawn uniformly, stacked on the leading axis."""
+    """Two distinct heads of the ensemble, drawn uniformly, stacked on the leading axis.
+
+    With two heads that is both of them, in an order no caller depends on (they take the min or
+    the mean), so they are returned as they are: no gather, hence under a vmap over keys (the
+    planner batched over episodes) no per-episode copies of the weights.
+    """
     num_q = jax.tree.leaves(q_params)[0].shape[0]
+    if num_q == 2:
+        return q_params
     chosen = jax.random.choice(key, num_q, (2,), replace=False)
     return jax.tree.map(lambda p: p[chosen], q_params)
 
