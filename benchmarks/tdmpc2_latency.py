@@ -1,6 +1,6 @@
-"""TD-MPC2 costs on this machine: planning latency, update time, training env-steps/s.
+"""TD-MPC2 costs on this machine, part by part: env step, replay sample, plan, update, training.
 
-``python -m benchmarks.tdmpc2_latency [--preset small|paper|tiny] [--seeds 2] [--envs 25]
+``python -m benchmarks.tdmpc2_latency [--preset small|quick|paper|tiny] [--seeds 2] [--envs 25]
 [--train-steps 500]``. Figures are the median of timed repeats after a compile call; they
 print with the machine (platform, CPU count, jax version). On a shared CPU the figures are
 noisy: compare ratios from one run.
@@ -64,6 +64,24 @@ def main(argv=None):
     collect = jax.vmap(phases.collect_seed, in_axes=(0, None, None))
     state, _ = jax.jit(collect)(state, env_params, config.seed_steps)
     one_seed = jax.tree.map(lambda x: x[0], state)
+
+    steps = 200
+    for label, fn, s in (("1 seed", jax.jit(phases.collect_seed), one_seed),
+                         (f"{args.seeds} seeds vmapped", jax.jit(collect), state)):
+        first, t = timed(fn, s, env_params, steps, repeats=args.repeats)
+        print(f"env step (random action, stored), {label}: {t / steps * 1e3:.3f} ms per step "
+              f"(first call {first:.1f} s)")
+
+    def sample_many(buffer, key):
+        def one(i, total):
+            batch = buffer.sample(jax.random.fold_in(key, i), config.batch_size, config.horizon)
+            return total + batch.obs.sum() + batch.action.sum() + batch.mask.sum()
+        return jax.lax.fori_loop(0, steps, one, jnp.zeros((), buffer.obs.dtype))
+
+    first, t = timed(jax.jit(sample_many), one_seed.buffer, jax.random.PRNGKey(4),
+                     repeats=args.repeats)
+    print(f"replay sample ({config.batch_size} x {config.horizon} steps), 1 seed: "
+          f"{t / steps * 1e3:.3f} ms (first call {first:.1f} s)")
 
     model = model_functions(config)
     obs, _ = AttitudeEnv().reset(jax.random.PRNGKey(1), env_params)

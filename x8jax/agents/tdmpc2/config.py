@@ -1,4 +1,4 @@
-"""TD-MPC2 settings: one frozen, hashable dataclass; presets ``tiny``, ``small``, ``paper``.
+"""TD-MPC2 settings: one frozen, hashable dataclass; presets paper, small, quick and tiny.
 
 Every field is static (sizes, counts and coefficients are compiled into the program), so a config
 can key caches (the evaluation's compiled rollout is reused per config). Variants are applied on
@@ -87,10 +87,17 @@ class TDMPC2Config:
 PRESETS = {
     # The paper's Table 5 with the 5M model: the defaults above.
     "paper": TDMPC2Config(),
-    # Sized for a 2-core CPU: about 1/40 of the paper's planning cost per action.
-    "small": TDMPC2Config(latent_dim=64, enc_dim=128, mlp_dim=128, num_q=2, num_samples=128,
+    # 100k steps x 2 seeds vmapped in about 40 minutes on a shared 2-core CPU (docs/tdmpc2.md).
+    "small": TDMPC2Config(latent_dim=64, enc_dim=64, mlp_dim=64, num_q=2, num_samples=128,
                           num_elites=16, num_pi_trajs=8, iterations=3, total_steps=100_000,
-                          seed_steps=5_000, buffer_size=100_000, batch_size=128),
+                          seed_steps=5_000, buffer_size=100_000, batch_size=64),
+    # The experiments' quick sweep, sized by cost: the planner flies every step of up to 8
+    # evaluation sets. 10k steps are too few to learn this task (docs/tdmpc2.md): pipeline
+    # figures only.
+    "quick": TDMPC2Config(latent_dim=32, enc_dim=32, mlp_dim=32, num_q=2, num_bins=21,
+                          num_samples=32, num_elites=4, num_pi_trajs=2, iterations=2,
+                          total_steps=10_000, seed_steps=1_000, buffer_size=10_000,
+                          batch_size=64),
     # Unit tests: seconds to compile and run.
     "tiny": TDMPC2Config(latent_dim=16, enc_dim=32, mlp_dim=32, num_q=2, num_bins=21,
                          num_samples=32, num_elites=8, num_pi_trajs=4, iterations=2,

@@ -74,9 +74,9 @@ MISH_LINEAR_ABOVE = 20.0  # tanh(softplus(x)) rounds to 1 beyond this in float32
 def mish(x):
     """x tanh(softplus(x)) with one exp: tanh(log(1 + e)) = n / (n + 2), n = e (e + 2), e = exp(x).
 
-    `jax.nn.mish` spends three transcendentals (exp, log1p, tanh) per element; on a CPU these
-    layers' elementwise work costs more than their matrix products, so this form halves an
-    update. Clamping the exponent keeps n finite; beyond it the factor is 1 to working precision.
+    `jax.nn.mish` spends three transcendentals (exp, log1p, tanh) per element; at these layer
+    widths the elementwise work rivals the matrix products on a CPU (docs/tdmpc2.md). Clamping
+    the exponent keeps n finite; beyond it the factor is 1 to working precision.
     """
     e = jnp.exp(jnp.minimum(x, MISH_LINEAR_ABOVE))
     n = e * (e + 2.0)

@@ -1,0 +1,100 @@
+"""Train TD-MPC2 seeds vmapped (one program, `train_seeds`), time it, and fly the planner.
+
+``python -m benchmarks.tdmpc2_train [--preset small] [--variant base] [--seeds 2] [--steps N]
+[--refs easy,medium,hard] [--untrained] [--out FILE.json]``. Prints the chunks' progress, then
+the no-wind avg RMSE of each reference set per seed and the nominal figure (mean of easy and
+medium), with the time each part took, the machine and its load average; ``--out`` writes the
+same as JSON. ``--untrained`` also flies the planner with the initial weights, the baseline a
+short budget has to beat.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import jax
+import numpy as np
+
+from benchmarks.tdmpc2_latency import machine
+from x8jax import evaluate_policy, make_params
+from x8jax.agents import tdmpc2
+
+
+def fly(config, params, refs, label: str) -> dict:
+    """The planner (evaluation mode) on each no-wind reference set: metrics and seconds."""
+    results = {}
+    for name in refs:
+        start = time.time()
+        metrics = evaluate_policy(tdmpc2.planner_policy(config), params, make_params("nominal"),
+                                  name)
+        metrics["seconds"] = time.time() - start
+        results[name] = metrics
+        per_seed = " / ".join(f"{v:.4f}" for v in metrics["rmse_per_seed"])
+        print(f"{label} {name}: avg RMSE {metrics['rmse']:.4f} (per seed {per_seed}), fluct "
+              f"{metrics['fluct']:.4f}, out of bounds {metrics['n_out_of_bounds']}, "
+              f"{metrics['seconds']:.0f} s", flush=True)
+    if {"easy", "medium"} <= set(results):
+        nominal = [(a + b) / 2 for a, b in zip(results["easy"]["rmse_per_seed"],
+                                               results["medium"]["rmse_per_seed"])]
+        results["nominal"] = {"rmse": float(np.mean(nominal)), "rmse_per_seed": nominal}
+        print(f"{label} nominal (easy + medium) / 2: {np.mean(nominal):.4f} (per seed "
+              f"{' / '.join(f'{v:.4f}' for v in nominal)})", flush=True)
+    return results
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="small", choices=sorted(tdmpc2.PRESETS))
+    parser.add_argument("--variant", default="base", choices=tdmpc2.VARIANTS)
+    parser.add_argument("--seeds", type=int, default=2)
+    parser.add_argument("--steps", type=int, help="total env steps per seed (default: preset)")
+    parser.add_argument("--seed-steps", type=int, help="random steps and burst (default: preset)")
+    parser.add_argument("--chunk", type=int, default=5000, help="steps per progress line")
+    parser.add_argument("--refs", default="easy,medium,hard",
+                        help="no-wind reference sets to fly after training ('' for none)")
+    parser.add_argument("--untrained", action="store_true",
+                        help="also fly the planner with the untrained weights")
+    parser.add_argument("--out", help="write the figures to this JSON file")
+    args = parser.parse_args(argv)
+    overrides = {k: v for k, v in (("total_steps", args.steps), ("seed_steps", args.seed_steps))
+                 if v is not None}
+    config = tdmpc2.get_config(args.preset, args.variant, **overrides)
+    refs = [r for r in args.refs.split(",") if r]
+    record = {"preset": args.preset, "variant": args.variant, "seeds": args.seeds,
+              "config": {k: getattr(config, k) for k in config.__dataclass_fields__},
+              "machine": machine(), "cpu_count": os.cpu_count(), "jax": jax.__version__,
+              "load_average_start": os.getloadavg()}
+    print(f"TD-MPC2 {args.preset}/{args.variant}: {config.total_steps:,} steps x {args.seeds} "
+          f"seeds vmapped; machine: {record['machine']}; load average "
+          f"{record['load_average_start'][0]:.1f}", flush=True)
+    keys = jax.random.split(jax.random.PRNGKey(0), args.seeds)
+    train_params = tdmpc2.train_params_for(args.variant, make_params("nominal"))
+    if args.untrained:
+        untrained = tdmpc2.compiled_phases(config).init(keys, train_params).params
+        record["untrained"] = fly(config, untrained, refs, "untrained")
+
+    start = time.time()
+    state, history = tdmpc2.train_seeds(config, train_params, keys, chunk_steps=args.chunk)
+    record["train_seconds"] = time.time() - start
+    record["history"] = history
+    steps = args.seeds * config.total_steps
+    print(f"trained {config.total_steps:,} steps x {args.seeds} seeds in "
+          f"{record['train_seconds']:.0f} s ({steps / record['train_seconds']:.1f} env-steps/s "
+          f"aggregate, compile included)", flush=True)
+    start = time.time()
+    record["trained"] = fly(config, state.params, refs, "trained")
+    record["eval_seconds"] = time.time() - start
+    record["load_average_end"] = os.getloadavg()
+    print(f"evaluation {record['eval_seconds']:.0f} s; load average at the end "
+          f"{record['load_average_end'][0]:.1f}", flush=True)
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(record, f, indent=1, default=float)
+        print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
