@@ -25,10 +25,17 @@ class Cost:
 CPU = "2-core x86_64 CPU"
 MEASURED = {
     ("cpu", "pid", "any"): Cost(None, 4.0, 0.1, "run pid"),
-    ("cpu", "ppo", "paper"): Cost(19_089, 30.0, 3.0, "run nominal --preset paper, 5 seeds"),
     ("cpu", "ppo", "tiny"): Cost(13_000, 25.0, 3.0, "run nominal --preset tiny, 1 seed"),
-    ("cpu", "sac", "quick"): Cost(1_484, 25.0, 6.0, "run nominal --preset quick, 2 seeds"),
+    ("cpu", "ppo", "quick"): Cost(35_000, 25.0, 2.0, "run paper --preset quick, 2 seeds"),
+    ("cpu", "ppo", "paper"): Cost(19_089, 30.0, 3.0, "run nominal --preset paper, 5 seeds"),
     ("cpu", "sac", "tiny"): Cost(1_967, 28.0, 6.0, "run nominal --preset tiny, 1 seed"),
+    ("cpu", "sac", "quick"): Cost(1_300, 25.0, 2.0, "run paper --preset quick, 2 seeds"),
+    ("cpu", "sac", "paper"): Cost(96, 60.0, 6.0, "benchmarks.train_throughput, 5 seeds"),
+    ("cpu", "tdmpc2", "quick"): Cost(200, 60.0, 16.0, "run paper --preset quick, 1 seed"),
+    # One seed measured (benchmarks.tdmpc2_latency: 1.07 s per training step, 0.40 s per plan);
+    # more seeds, and the evaluation's 5 x 25 episodes per plan call, scaled linearly (the CPU
+    # is compute-bound): 0.40 s x 2000 steps x 125 episodes per setting.
+    ("cpu", "tdmpc2", "paper"): Cost(0.94, 120.0, 0.40 * 2000 * 125, "tdmpc2_latency, 1 seed"),
 }
 
 
@@ -49,4 +56,6 @@ def format_seconds(seconds: float) -> str:
         return f"{seconds:.0f} s"
     if seconds < 5400:
         return f"{seconds / 60:.0f} min"
-    return f"{seconds / 3600:.1f} h"
+    if seconds < 172_800:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 86_400:.0f} days"

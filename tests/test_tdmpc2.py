@@ -231,6 +231,22 @@ def test_a_seed_does_not_depend_on_the_seeds_beside_it(seeds_trained_together, e
     assert not np.allclose(together.buffer.obs[1], other_partner.buffer.obs[1])
 
 
+def test_a_seed_trained_alone_matches_it_trained_with_others(seeds_trained_together,
+                                                             env_params, keys):
+    """One seed in a program of its own (another compilation, so float rounding differs)
+    against the same seed vmapped beside another: its random flight agrees to rounding and its
+    model after the burst of updates and the planned steps stays close."""
+    alone, _ = tdmpc2.train_seeds(TRAIN_CONFIG, env_params, keys[:1], chunk_steps=300,
+                                  progress=None)
+    together = jax.tree.map(lambda x: x[:1], seeds_trained_together[0])
+    seed_steps = TRAIN_CONFIG.seed_steps
+    np.testing.assert_allclose(alone.buffer.obs[:, :seed_steps],
+                               together.buffer.obs[:, :seed_steps], rtol=1e-4, atol=1e-4)
+    np.testing.assert_array_equal(alone.buffer.action[:, :seed_steps],
+                                  together.buffer.action[:, :seed_steps])
+    assert_trees_close(alone.params, together.params, rtol=0.05, atol=2e-3)
+
+
 def test_training_teaches_the_reward_head_the_task_reward(seeds_trained_together, env_params,
                                                          keys):
     """On fresh random-action transitions, the trained reward head's error falls far below the
