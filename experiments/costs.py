@@ -32,10 +32,10 @@ MEASURED = {
     ("cpu", "sac", "quick"): Cost(1_300, 25.0, 2.0, "run paper --preset quick, 2 seeds"),
     ("cpu", "sac", "paper"): Cost(96, 60.0, 6.0, "benchmarks.train_throughput, 5 seeds"),
     ("cpu", "tdmpc2", "quick"): Cost(200, 60.0, 16.0, "run paper --preset quick, 1 seed"),
-    # One seed measured (benchmarks.tdmpc2_latency: 1.07 s per training step, 0.40 s per plan);
-    # more seeds, and the evaluation's 5 x 25 episodes per plan call, scaled linearly (the CPU
-    # is compute-bound): 0.40 s x 2000 steps x 125 episodes per setting.
-    ("cpu", "tdmpc2", "paper"): Cost(0.94, 120.0, 0.40 * 2000 * 125, "tdmpc2_latency, 1 seed"),
+    # One seed measured (benchmarks.tdmpc2_train --preset paper --steps 300: 0.67 s per online
+    # step unloaded; tdmpc2_latency: 0.40 s per plan); more seeds, and the evaluation's 5 x 25
+    # episodes per plan call, scaled linearly (the CPU is compute-bound).
+    ("cpu", "tdmpc2", "paper"): Cost(1.49, 120.0, 0.40 * 2000 * 125, "tdmpc2_train, 1 seed"),
 }
 
 

@@ -15,7 +15,7 @@ LEVELS = ("off", "light", "moderate", "severe")
 BAND_DEG = 5.0
 
 
-def wind_bars(records: list, scenario: str, path: str, title: str = "") -> bool:
+def wind_bars(records: list, scenario: str, path: str, label: str = "") -> bool:
     """Avg RMSE per controller and wind level, easy and medium panels; False if no records."""
     rows = [r for r in records if r["scenario"] == scenario]
     if not rows:
@@ -41,7 +41,7 @@ def wind_bars(records: list, scenario: str, path: str, title: str = "") -> bool:
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel("avg RMSE [rad]")
     axes[1].legend(fontsize=8)
-    fig.suptitle(title or f"{scenario}: avg RMSE by wind level (bars ours ± SEM, dashes paper)")
+    fig.suptitle(f"{scenario}: avg RMSE by wind level (bars ours ± SEM, dashes paper){label}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -79,14 +79,19 @@ def save_trajectories(out_dir, run, policy, params_batch, eval_key) -> None:
         np.savez(path, **data)
 
 
-def write_figures(out_dir: str, records: list) -> list:
+# Appended to figure titles, so a figure seen on its own says how far to trust it.
+FIGURE_LABELS = {"quick": " [quick preset: indicative]", "tiny": " [tiny preset: smoke run]"}
+
+
+def write_figures(out_dir: str, records: list, preset: str = "paper") -> list:
     """Every figure the saved results allow; returns the paths written."""
     folder = os.path.join(out_dir, "figures")
     os.makedirs(folder, exist_ok=True)
+    label = FIGURE_LABELS.get(preset, "")
     written = []
     for scenario in ("turbulence", "gusts"):
         path = os.path.join(folder, f"{scenario}_bars.png")
-        if figures.wind_bars(records, scenario, path):
+        if figures.wind_bars(records, scenario, path, label):
             written.append(path)
     traj_dir = os.path.join(out_dir, "trajectories")
     for name in sorted(os.listdir(traj_dir)) if os.path.isdir(traj_dir) else []:
@@ -96,12 +101,12 @@ def write_figures(out_dir: str, records: list) -> list:
             data = np.load(source)
             figures.trajectory(data["time_s"], data["attitude"], data["target"],
                                data["surfaces"], path,
-                               title=name.replace(".npz", "").replace("_", " "))
+                               title=name.replace(".npz", "").replace("_", " ") + label)
         written.append(path)
-    return written + write_learning_curves(out_dir, records, folder)
+    return written + write_learning_curves(records, folder, label)
 
 
-def write_learning_curves(out_dir: str, records: list, folder: str) -> list:
+def write_learning_curves(records: list, folder: str, label: str = "") -> list:
     """Per training scenario and metric, every trained run's curve (mean over seeds, min-max
     band) from its ``curves.npz``."""
     runs = {}
@@ -124,7 +129,7 @@ def write_learning_curves(out_dir: str, records: list, folder: str) -> list:
                     curves[label] = (data["steps"][keep], values[:, keep])
             path = os.path.join(folder, f"learning_{metric}_{scenario}.png")
             if figures.learning_curves(curves, path, ylabel=ylabel,
-                                       title=f"trained on {scenario}"):
+                                       title=f"trained on {scenario}{label}"):
                 written.append(path)
     return written
 
@@ -196,7 +201,7 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
 
 def write_outputs(out_dir: str, records: list, sweep: str, preset: str) -> list:
     """Figures, then report.md that shows them beside the tables."""
-    written = write_figures(out_dir, records)
+    written = write_figures(out_dir, records, preset)
     write_report(records, os.path.join(out_dir, "report.md"), sweep, preset,
                  [os.path.relpath(p, out_dir) for p in written])
     return written
