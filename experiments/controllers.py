@@ -180,12 +180,8 @@ def model_free_setup(algo, variant, preset, train_params, n_seeds):
     return Setup(config, train_params, tuple(model_free_seed(i) for i in range(n_seeds)))
 
 
-def trainer_steps(trainer) -> int:
-    return trainer.env_steps_init + trainer.num_iterations * trainer.env_steps_per_iteration
-
-
 def model_free_budget(algo, setup) -> int:
-    return trainer_steps(model_free_module(algo).make_trainer(setup.config, setup.train_params))
+    return model_free_module(algo).make_trainer(setup.config, setup.train_params).total_env_steps
 
 
 def model_free_train(algo, setup, variant, run_dir, progress):
@@ -193,7 +189,7 @@ def model_free_train(algo, setup, variant, run_dir, progress):
     extras record budget, time and throughput."""
     from x8jax.agents.common import run_training
     trainer = model_free_module(algo).make_trainer(setup.config, setup.train_params)
-    progress(f"  {algo}/{variant}: {trainer_steps(trainer):,} env steps x {len(setup.seeds)} "
+    progress(f"  {algo}/{variant}: {trainer.total_env_steps:,} env steps x {len(setup.seeds)} "
              f"seed(s) in one program")
     result, timing = run_training(trainer, jnp.stack([jax.random.PRNGKey(s) for s in setup.seeds]),
                                   progress=progress, label=f"  {algo}/{variant}",

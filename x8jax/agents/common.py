@@ -43,6 +43,11 @@ class Trainer(NamedTuple):
     env_steps_init: int
     default_hyper: Any
 
+    @property
+    def total_env_steps(self) -> int:
+        """Environment steps per model over the whole run, random steps included."""
+        return self.env_steps_init + self.num_iterations * self.env_steps_per_iteration
+
 
 def train_from(trainer: Trainer) -> Callable:
     """``train(key, hyper=None) -> {"policy_params", "metrics", "eval_untrained"}``, one program.
@@ -155,8 +160,7 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
     first_done = end if first_done is None else first_done
     timing = {"train_seconds": end - start, "init_seconds": init_s,
               "first_call_seconds": first_done - start - init_s, "resumed_from": resumed_from,
-              "env_steps_per_model": trainer.env_steps_init
-              + total * trainer.env_steps_per_iteration,
+              "env_steps_per_model": trainer.total_env_steps,
               "env_steps_per_s": ((total - first_stop) * trainer.env_steps_per_iteration * n
                                   / (end - first_done) if total > first_stop else float("nan"))}
     result = {"policy_params": jax.vmap(trainer.policy_params)(state), "metrics": metrics,
