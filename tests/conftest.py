@@ -10,7 +10,7 @@ from x8jax.wind import WindConfig
 
 def still_air(dtype=jnp.float32) -> WindConfig:
     z3 = jnp.zeros((3,), dtype)
-    return WindConfig(steady_ned=z3, gust_ned=z3, turbulence_w20=jnp.zeros((), dtype),
+    return WindConfig(steady_ned=z3, gust_ned=jnp.zeros((2, 3), dtype), turbulence_w20=jnp.zeros((), dtype),
                       turbulence_row=jnp.asarray(0), turbulence_heading=jnp.zeros((), dtype))
 
 
@@ -21,7 +21,7 @@ def fly(p, commands, throttle=0.0, body=None, config=None, dt=0.01, integrator="
     state = simulator.initialize(p, body, config)
 
     def one(s, u):
-        s = simulator.step(p, s, u, throttle, config, jnp.zeros(4), False, dt, integrator,
+        s = simulator.step(p, s, u, throttle, config, jnp.zeros(4), -1, dt, integrator,
                            turbulence=False, gusts=False)
         return s, s
 

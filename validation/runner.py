@@ -31,7 +31,7 @@ from x8jax.dynamics import euler_angles
 from x8jax.env import EnvParams, KMH
 from x8jax.params import FT, X8Params
 from x8jax.policies import PID, PIDGains, Policy
-from x8jax.wind import GustProfile, WindConfig, steady_wind_heading
+from x8jax.wind import GustProfile, WindConfig, gust_trigger, steady_wind_heading
 from validation.jsbsim_model import (AIRCRAFT, COMMANDS, SURFACE_POSITIONS, THROTTLE_POSITION,
                                      check_earth, write_aircraft)
 
@@ -55,7 +55,7 @@ class Plan:
     closed_loop: jnp.ndarray  # bool: the policy and the airspeed PI instead of ``inputs``
     target: jnp.ndarray  # (2,) phi_ref, theta_ref
     steady_ned: jnp.ndarray  # (3,) constant wind
-    gust_ned: jnp.ndarray  # (3,) 1-cos gust peak vector
+    gust_ned: jnp.ndarray  # (3,) 1-cos gust peak vector, the same for every gust of the plan
     gust_steps: jnp.ndarray  # (2,) step indices whose frame starts a gust
     turbulence_w20: jnp.ndarray  # m/s
     turbulence_row: jnp.ndarray  # int, 0 = no turbulence
@@ -67,7 +67,8 @@ class Plan:
         return int(self.inputs.shape[0])
 
     def wind_config(self) -> WindConfig:
-        return WindConfig(steady_ned=self.steady_ned, gust_ned=self.gust_ned,
+        gust_ned = jnp.broadcast_to(self.gust_ned, (self.gust_steps.shape[0], 3))
+        return WindConfig(steady_ned=self.steady_ned, gust_ned=gust_ned,
                           turbulence_w20=self.turbulence_w20,
                           turbulence_row=self.turbulence_row,
                           turbulence_heading=steady_wind_heading(self.steady_ned))
@@ -170,8 +171,8 @@ def fly_jax_arrays(p: X8Params, plan: Plan, policy: Policy = PID,
         m = jax_record(sim)[: len(STATES)]
         action, throttle, c = control_step(policy, policy_params, c, m, k == 0,
                                             plan.inputs[k], plan.closed_loop, plan.target)
-        gust_start = jnp.any(k == plan.gust_steps)
-        sim = simulator.step(p, sim, action, throttle, config, plan.normals[k], gust_start, DT,
+        sim = simulator.step(p, sim, action, throttle, config, plan.normals[k],
+                             gust_trigger(k, plan.gust_steps), DT,
                              "jsbsim", True, True, profile)
         return (sim, c), jax_record(sim)
 

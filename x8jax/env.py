@@ -26,18 +26,25 @@ from flax import struct
 from x8jax import simulator
 from x8jax.params import DEG, X8Params
 from x8jax.wind import (LEVEL_EXCEEDANCE_ROW, LEVEL_TURBULENCE_W20, GustProfile, WindConfig,
-                        steady_wind_heading)
+                        gust_trigger, stationary_turbulence, steady_wind_heading)
 
 OBS_SIZE = 14
 ACTION_SIZE = 2
 KMH = 3.6  # km/h per m/s
+TURBULENCE_STARTS = ("stationary", "zero")
 OBS_NAMES = ("phi", "theta", "airspeed_kmh", "p", "q", "r", "err_phi", "err_theta", "alpha",
              "beta", "last_aileron", "last_elevator", "int_err_phi", "int_err_theta")
 
 
 @struct.dataclass
 class WindDistribution:
-    """How an episode's wind is drawn at reset. Zero directions mean "random" (cube rule)."""
+    """How an episode's wind is drawn at reset. Zero directions mean "random" (cube rule); each
+    gust of an episode draws its own direction, as the paper's environment does.
+
+    ``turbulence_start`` says where the turbulence filters start an episode: ``"stationary"``
+    (drawn from their stationary distribution, as in the paper's JSBSim 1.1.13, which kept the
+    filters running across resets) or ``"zero"`` (JSBSim >= 1.2, which resets them).
+    """
 
     steady_speed: jnp.ndarray = struct.field(default_factory=lambda: jnp.zeros(2))  # U(lo, hi)
     steady_direction: jnp.ndarray = struct.field(default_factory=lambda: jnp.zeros(3))
@@ -48,6 +55,7 @@ class WindDistribution:
     # Probabilities of the turbulence levels off, light, moderate, severe.
     turbulence_levels: jnp.ndarray = struct.field(
         default_factory=lambda: jnp.array([1.0, 0.0, 0.0, 0.0]))
+    turbulence_start: str = struct.field(pytree_node=False, default="stationary")
 
 
 @struct.dataclass
@@ -112,7 +120,8 @@ def sample_wind(key, dist: WindDistribution, dtype) -> WindConfig:
                                       dist.steady_speed[1])
     steady = steady_speed * chosen_direction(k_dir, dist.steady_direction, dtype)
     peak = jax.random.uniform(k_peak, (), dtype, dist.gust_peak[0], dist.gust_peak[1])
-    gust = peak * chosen_direction(k_gdir, dist.gust_direction, dtype)
+    gust_keys = jax.random.split(k_gdir, dist.gust_steps.shape[0])
+    gust = peak * jax.vmap(lambda k: chosen_direction(k, dist.gust_direction, dtype))(gust_keys)
     level = jax.random.choice(k_level, 4, p=dist.turbulence_levels)
     return WindConfig(steady_ned=steady, gust_ned=gust,
                       turbulence_w20=jnp.asarray(LEVEL_TURBULENCE_W20, dtype)[level],
@@ -136,10 +145,12 @@ class AttitudeEnv:
     def reset(self, key, params: EnvParams):
         dtype = self.dtype()
         k_target, k_wind = jax.random.split(key)
+        k_wind, k_turbulence = jax.random.split(k_wind)
         target = jax.random.uniform(k_target, (2,), dtype, params.target_low, params.target_high)
         config = sample_wind(k_wind, params.wind, dtype)
         body = simulator.initial_body(params.initial_altitude, params.initial_airspeed, dtype)
-        sim = simulator.initialize(params.x8, body, config)
+        sim = simulator.initialize(params.x8, body, config,
+                                   self.initial_turbulence(k_turbulence, body, config, params))
         zero2 = jnp.zeros((2,), dtype)
         attitude = simulator.attitude(sim)[:2]
         state = EnvState(sim=sim, wind_config=config, target=target,
@@ -147,6 +158,18 @@ class AttitudeEnv:
                          errors=-attitude,  # the first observation's errors are relative to 0
                          error_integral=zero2, airspeed_integral=jnp.zeros((), dtype))
         return self.observe(state), state
+
+    def initial_turbulence(self, key, body, config: WindConfig, params: EnvParams):
+        """The turbulence filter state an episode starts in (None: zero)."""
+        start = params.wind.turbulence_start
+        if start not in TURBULENCE_STARTS:
+            raise ValueError(f"unknown turbulence_start {start!r}; choose one of "
+                             f"{TURBULENCE_STARTS}")
+        if not params.turbulence or start == "zero":
+            return None
+        airspeed = jnp.linalg.norm(body.velocity - config.steady_ned)
+        return stationary_turbulence(jax.random.normal(key, (6,), body.velocity.dtype), config,
+                                     -body.position[2], airspeed, params.x8.span, params.dt)
 
     def observe(self, state: EnvState) -> jnp.ndarray:
         sim = state.sim
@@ -173,7 +196,7 @@ class AttitudeEnv:
     def step_env(self, key, state: EnvState, action, params: EnvParams):
         """One step without auto-reset: (obs, state, reward, terminated, truncated, info)."""
         action = jnp.clip(jnp.asarray(action, state.last_action.dtype), -1.0, 1.0)
-        gust_start = jnp.any(state.time_step == params.wind.gust_steps)
+        gust_index = gust_trigger(state.time_step, params.wind.gust_steps)
         speed_error = params.airspeed_ref_kmh - state.sim.air.airspeed * KMH
         airspeed_integral = state.airspeed_integral + speed_error * params.dt
         throttle = jnp.clip(params.trim_throttle + params.airspeed_kp * speed_error
@@ -181,7 +204,7 @@ class AttitudeEnv:
         normals = (jax.random.normal(key, (4,), action.dtype) if params.turbulence
                    else jnp.zeros((4,), action.dtype))
         sim = simulator.step(params.x8, state.sim, action, throttle, state.wind_config, normals,
-                             gust_start, params.dt, params.integrator, params.turbulence,
+                             gust_index, params.dt, params.integrator, params.turbulence,
                              params.gusts, params.wind.gust_profile)
         errors = state.target - simulator.attitude(sim)[:2]
         new_state = state.replace(sim=sim, time_step=state.time_step + 1, errors=errors,

@@ -11,8 +11,10 @@ Scenarios (``level`` is one of off, light, moderate, severe):
   U(0, 23) m/s, nominal targets (|phi| <= 45, |theta| <= 25 deg).
 * ``gusts_mix`` -- training mix: gust peak U(0, 23) m/s per reset, nominal targets.
 
-Directions are drawn per episode with the cube rule unless given. Any EnvParams or
-WindDistribution field can be overridden by keyword, e.g.
+Directions are drawn per episode with the cube rule unless given, one for the constant wind and
+one for each gust. Turbulence filters start each episode in their stationary state, as the
+paper's JSBSim 1.1.13 did (it never reset them); ``turbulence_start="zero"`` starts them at zero,
+as JSBSim >= 1.2 does. Any EnvParams or WindDistribution field can be overridden by keyword, e.g.
 ``make_params("gusts", "severe", gust_direction=(0, 1, 0), gust_steps=(300, 1200))``.
 """
 
@@ -21,7 +23,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from x8jax.dynamics import INTEGRATORS
-from x8jax.env import EnvParams, WindDistribution
+from x8jax.env import TURBULENCE_STARTS, EnvParams, WindDistribution
 from x8jax.params import DEG, x8_params
 from x8jax.wind import LEVEL_WIND_SPEED, LEVELS, level_index
 
@@ -82,7 +84,11 @@ def make_params(scenario: str = "nominal", level: str = "off", *, variant: str =
     wind = wind_distribution(scenario, level)
     wind_fields = set(WindDistribution.__dataclass_fields__)
     wind_overrides = {k: overrides.pop(k) for k in list(overrides) if k in wind_fields}
-    wind = wind.replace(**{k: jnp.asarray(v) for k, v in wind_overrides.items()})
+    start = wind_overrides.get("turbulence_start", wind.turbulence_start)
+    if start not in TURBULENCE_STARTS:
+        raise ValueError(f"unknown turbulence_start {start!r}; choose one of {TURBULENCE_STARTS}")
+    wind = wind.replace(**{k: v if isinstance(v, str) else jnp.asarray(v)
+                           for k, v in wind_overrides.items()})
     unknown = set(overrides) - set(EnvParams.__dataclass_fields__)
     if unknown:
         raise ValueError(f"unknown parameters {sorted(unknown)}; EnvParams fields are "

@@ -50,11 +50,13 @@ def derivatives_at(p: X8Params, body: RigidBody, actuators: ActuatorState, wind:
     return rates_of_change, air
 
 
-def initialize(p: X8Params, body: RigidBody, wind_config: WindConfig) -> SimState:
-    """The state at rest in its initial condition, derivatives computed (JSBSim's run_ic)."""
+def initialize(p: X8Params, body: RigidBody, wind_config: WindConfig,
+               turbulence=None) -> SimState:
+    """The state at rest in its initial condition, derivatives computed (JSBSim's run_ic);
+    the turbulence filters start at ``turbulence`` (6,), zero when None."""
     dtype = body.velocity.dtype
     actuators = init_actuators(dtype)
-    wind = init_wind(wind_config)
+    wind = init_wind(wind_config, turbulence)
     d, air = derivatives_at(p, body, actuators, wind)
     derivatives = fill_histories(d.velocity, body.velocity, d.quaternion, d.rates)
     return SimState(body=body, derivatives=derivatives, actuators=actuators, wind=wind, air=air)
@@ -70,30 +72,35 @@ def initial_body(altitude, airspeed, dtype=jnp.float32) -> RigidBody:
 
 
 def step_wind(p: X8Params, wind: WindState, config: WindConfig, body: RigidBody, normals,
-              gust_start, profile: GustProfile, dt, turbulence: bool, gusts: bool) -> WindState:
+              gust_index, profile: GustProfile, dt, turbulence: bool, gusts: bool) -> WindState:
     """Winds of the new frame: gust clock, turbulence filters, total wind.
 
+    ``gust_index`` is the gust (row of ``config.gust_ned``) that starts on this frame, or -1.
     ``turbulence`` and ``gusts`` are static switches: a scenario without them skips the work.
     """
     t = ned_to_body(body.quaternion)
     running, frames, gust = wind.gust_running, wind.gust_frames, wind.gust_now_ned
+    peak = wind.gust_peak_ned
     if gusts:
-        running, frames, gust = step_gust(running, frames, gust_start, config.gust_ned, profile, dt)
+        start = gust_index >= 0
+        peak = jnp.where(start, config.gust_ned[jnp.maximum(gust_index, 0)], peak)
+        running, frames, gust = step_gust(running, frames, start, peak, profile, dt)
     xi, turb_ned, turb_rates = wind.turbulence, jnp.zeros_like(gust), wind.turbulence_rates
     if turbulence:
         v_rel = t @ (body.velocity - config.steady_ned - gust)
         xi = step_turbulence(wind.turbulence, normals, config, -body.position[2],
                              jnp.linalg.norm(v_rel), p.span, dt)
         turb_ned, turb_rates = turbulence_to_frames(xi, config.turbulence_heading, t)
-    return WindState(turbulence=xi, gust_running=running, gust_frames=frames,
+    return WindState(turbulence=xi, gust_running=running, gust_frames=frames, gust_peak_ned=peak,
                      total_ned=config.steady_ned + gust + turb_ned, gust_now_ned=gust,
                      turbulence_rates=turb_rates)
 
 
 def step(p: X8Params, state: SimState, surface_commands, throttle_command, config: WindConfig,
-         normals, gust_start, dt, integrator: str = "jsbsim", turbulence: bool = True,
+         normals, gust_index, dt, integrator: str = "jsbsim", turbulence: bool = True,
          gusts: bool = True, profile: GustProfile = GustProfile()) -> SimState:
-    """One frame. ``surface_commands`` (aileron, elevator) in [-1, 1]; ``throttle_command`` in [0, 1]."""
+    """One frame. ``surface_commands`` (aileron, elevator) in [-1, 1]; ``throttle_command`` in
+    [0, 1]; ``gust_index`` the gust that starts on this frame or -1 (see `wind.gust_trigger`)."""
     if integrator == "jsbsim":
         body, history = propagate_jsbsim(state.body, state.derivatives, dt)
     elif integrator == "rk4":
@@ -102,7 +109,7 @@ def step(p: X8Params, state: SimState, surface_commands, throttle_command, confi
         history = state.derivatives
     else:
         raise ValueError(f"unknown integrator {integrator!r}; choose one of {INTEGRATORS}")
-    wind = step_wind(p, state.wind, config, body, normals, gust_start, profile, dt,
+    wind = step_wind(p, state.wind, config, body, normals, gust_index, profile, dt,
                      turbulence, gusts)
     actuators = step_actuators(p, state.actuators, surface_commands, throttle_command, dt)
     d, air = derivatives_at(p, body, actuators, wind)

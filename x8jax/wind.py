@@ -45,7 +45,7 @@ class WindConfig:
     """One episode's wind, drawn at reset."""
 
     steady_ned: jnp.ndarray  # (3,) constant wind, m/s
-    gust_ned: jnp.ndarray  # (3,) gust peak velocity (magnitude x unit direction), m/s
+    gust_ned: jnp.ndarray  # (gusts, 3) each gust's peak velocity (magnitude x direction), m/s
     turbulence_w20: jnp.ndarray  # wind speed at 20 ft, m/s (sets sigma at low altitude)
     turbulence_row: jnp.ndarray  # int, probability-of-exceedance row (0 = no turbulence)
     turbulence_heading: jnp.ndarray  # psi_w [rad]: rotates the linear turbulence into NED
@@ -72,23 +72,33 @@ class WindState:
     turbulence: jnp.ndarray  # (6,) linear [m/s] and angular [rad/s] channels u v w p q r
     gust_running: jnp.ndarray  # bool
     gust_frames: jnp.ndarray  # int, frames since the gust started
+    gust_peak_ned: jnp.ndarray  # (3,) peak velocity of the gust started last, m/s
     total_ned: jnp.ndarray  # (3,) steady + gust + turbulence, m/s
     gust_now_ned: jnp.ndarray  # (3,) this frame's gust, m/s
     turbulence_rates: jnp.ndarray  # (3,) body-axis turbulence rates, rad/s
 
 
-def init_wind(config: WindConfig) -> WindState:
-    """The wind of the initial frame: still air.
+def init_wind(config: WindConfig, turbulence=None) -> WindState:
+    """The wind of the initial frame: still air, with the turbulence filters at ``turbulence``
+    (6,) (zero when None).
 
     The paper's environment writes the episode's wind after JSBSim's ``run_ic`` (the IC wind is
     unusable), so the initial frame -- its air data and the derivatives of the first integration
-    step -- sees no wind; the wind acts from the first step on.
+    step -- sees no wind; the wind acts from the first step on. The filter state is what the
+    first step's turbulence continues from.
     """
     dtype = config.steady_ned.dtype
     zero3 = jnp.zeros((3,), dtype)
-    return WindState(turbulence=jnp.zeros((6,), dtype), gust_running=jnp.asarray(False),
-                     gust_frames=jnp.asarray(0, jnp.int32), total_ned=zero3,
-                     gust_now_ned=zero3, turbulence_rates=zero3)
+    turbulence = jnp.zeros((6,), dtype) if turbulence is None else jnp.asarray(turbulence, dtype)
+    return WindState(turbulence=turbulence, gust_running=jnp.asarray(False),
+                     gust_frames=jnp.asarray(0, jnp.int32), gust_peak_ned=zero3,
+                     total_ned=zero3, gust_now_ned=zero3, turbulence_rates=zero3)
+
+
+def gust_trigger(time_step, gust_steps):
+    """Index of the gust that starts on step ``time_step`` (into ``gust_steps``), or -1."""
+    hits = time_step == gust_steps
+    return jnp.where(jnp.any(hits), jnp.argmax(hits), -1)
 
 
 def gust_factor(elapsed, profile: GustProfile):
@@ -139,6 +149,37 @@ def turbulence_scales(altitude, config: WindConfig):
     return l_u, l_w, s_u, s_w
 
 
+@struct.dataclass
+class DrydenFilters:
+    """Coefficients of the six discrete Dryden filters at one altitude and airspeed.
+
+    ``a_*`` are T / tau per channel, ``sigma_*`` the intensities [m/s, rad/s], ``gain_q`` and
+    ``gain_r`` the factors of the w and v increments that drive q and r.
+    """
+
+    a_u: jnp.ndarray
+    a_w: jnp.ndarray
+    a_p: jnp.ndarray
+    a_q: jnp.ndarray
+    a_r: jnp.ndarray
+    sigma_u: jnp.ndarray
+    sigma_w: jnp.ndarray
+    sigma_p: jnp.ndarray
+    gain_q: jnp.ndarray
+    gain_r: jnp.ndarray
+
+
+def dryden_filters(config: WindConfig, altitude, airspeed, span, dt) -> DrydenFilters:
+    """The filters of `step_turbulence` (T / tau written without dividing by the airspeed)."""
+    l_u, l_w, s_u, s_w = turbulence_scales(altitude, config)
+    l_p = jnp.sqrt(l_w * span) / 2.6
+    return DrydenFilters(
+        a_u=dt * airspeed / l_u, a_w=dt * airspeed / l_w, a_p=dt * airspeed / l_p,
+        a_q=dt * jnp.pi * airspeed / (4.0 * span), a_r=dt * jnp.pi * airspeed / (3.0 * span),
+        sigma_u=s_u, sigma_w=s_w, sigma_p=1.9 * s_w / jnp.sqrt(l_w * span),
+        gain_q=jnp.pi / (4.0 * span), gain_r=jnp.pi / (3.0 * span))
+
+
 def step_turbulence(xi, normals, config: WindConfig, altitude, airspeed, span, dt):
     """One frame of the discrete Dryden filters (MIL-HDBK-1797 Euler form, as JSBSim).
 
@@ -146,24 +187,72 @@ def step_turbulence(xi, normals, config: WindConfig, altitude, airspeed, span, d
     is the speed relative to the steady wind and gust (turbulence excluded).
     Returns the new channels (u, v, w, p, q, r).
     """
-    l_u, l_w, s_u, s_w = turbulence_scales(altitude, config)
-    s_p = 1.9 * s_w / jnp.sqrt(l_w * span)
-    l_p = jnp.sqrt(l_w * span) / 2.6
-    # T / tau for each channel, written without dividing by the airspeed.
-    a_u = dt * airspeed / l_u
-    a_w = dt * airspeed / l_w
-    a_p = dt * airspeed / l_p
-    a_q = dt * jnp.pi * airspeed / (4.0 * span)
-    a_r = dt * jnp.pi * airspeed / (3.0 * span)
+    f = dryden_filters(config, altitude, airspeed, span, dt)
     xu, xv, xw, xp, xq, xr = (xi[i] for i in range(6))
     nu, nv, nw, np_ = normals[0], normals[1], normals[2], normals[3]
-    xu_new = (1.0 - a_u) * xu + s_u * jnp.sqrt(2.0 * a_u) * nu
-    xv_new = (1.0 - 2.0 * a_u) * xv + s_u * jnp.sqrt(4.0 * a_u) * nv
-    xw_new = (1.0 - 2.0 * a_w) * xw + s_w * jnp.sqrt(4.0 * a_w) * nw
-    xp_new = (1.0 - a_p) * xp + s_p * jnp.sqrt(2.0 * a_p) * np_
-    xq_new = (1.0 - a_q) * xq + jnp.pi / (4.0 * span) * (xw_new - xw)
-    xr_new = (1.0 - a_r) * xr + jnp.pi / (3.0 * span) * (xv_new - xv)
+    xu_new = (1.0 - f.a_u) * xu + f.sigma_u * jnp.sqrt(2.0 * f.a_u) * nu
+    xv_new = (1.0 - 2.0 * f.a_u) * xv + f.sigma_u * jnp.sqrt(4.0 * f.a_u) * nv
+    xw_new = (1.0 - 2.0 * f.a_w) * xw + f.sigma_w * jnp.sqrt(4.0 * f.a_w) * nw
+    xp_new = (1.0 - f.a_p) * xp + f.sigma_p * jnp.sqrt(2.0 * f.a_p) * np_
+    xq_new = (1.0 - f.a_q) * xq + f.gain_q * (xw_new - xw)
+    xr_new = (1.0 - f.a_r) * xr + f.gain_r * (xv_new - xv)
     return jnp.stack([xu_new, xv_new, xw_new, xp_new, xq_new, xr_new])
+
+
+def stationary_pair_cholesky(a, b, gain):
+    """Cholesky factor (l11, l21, l22) of the stationary covariance of a filter pair with unit
+    intensity: x' = (1 - 2a) x + sqrt(4a) n and y' = (1 - b) y + gain (x' - x).
+
+    Closed form of the discrete Lyapunov equation P = A P A^T + B B^T, simplified so that no
+    difference of nearly equal numbers is taken (a ~ 3e-4 at the paper's airspeed and altitude).
+    """
+    p11 = 1.0 / (1.0 - a)
+    p12 = 2.0 * gain * a / ((1.0 - a) * (2.0 * a + b - 2.0 * a * b))
+    d = -2.0 * a * gain  # gain (c - 1): how y follows the old x
+    p22 = (d**2 * p11 + 2.0 * d * (1.0 - b) * p12 + 4.0 * a * gain**2) / (b * (2.0 - b))
+    l11 = jnp.sqrt(p11)
+    l21 = p12 / l11
+    return l11, l21, jnp.sqrt(jnp.maximum(p22 - l21**2, 0.0))
+
+
+def stationary_covariance(f: DrydenFilters):
+    """The 6x6 stationary covariance of the filter state (u, v, w, p, q, r) in closed form."""
+    def pair(a, b, gain, sigma):
+        l11, l21, l22 = stationary_pair_cholesky(a, b, gain)
+        return sigma**2 * jnp.array([[l11**2, l11 * l21], [l11 * l21, l21**2 + l22**2]])
+    vr = pair(f.a_u, f.a_r, f.gain_r, f.sigma_u)
+    wq = pair(f.a_w, f.a_q, f.gain_q, f.sigma_w)
+    cov = jnp.zeros((6, 6), vr.dtype)
+    cov = cov.at[0, 0].set(f.sigma_u**2 / (1.0 - 0.5 * f.a_u))
+    cov = cov.at[3, 3].set(f.sigma_p**2 / (1.0 - 0.5 * f.a_p))
+    cov = cov.at[jnp.ix_(jnp.array([1, 5]), jnp.array([1, 5]))].set(vr)
+    return cov.at[jnp.ix_(jnp.array([2, 4]), jnp.array([2, 4]))].set(wq)
+
+
+def stationary_turbulence(normals, config: WindConfig, altitude, airspeed, span, dt):
+    """Filter state (u, v, w, p, q, r) drawn from the filters' stationary distribution.
+
+    ``normals`` are six unit normals. The filters are linear and Gaussian, so their state after
+    a long run at constant altitude and airspeed is Gaussian with the covariance that solves the
+    discrete Lyapunov equation; u and p are independent AR(1) channels, (v, r) and (w, q) are
+    correlated pairs (r and q are driven by the increments of v and w). This is the state the
+    paper's JSBSim 1.1.13 episodes started in, since it never reset its filters.
+    Zero where there is no turbulence or no airspeed.
+    """
+    moving = airspeed > 0.0
+    f = dryden_filters(config, altitude, jnp.where(moving, airspeed, 1.0), span, dt)
+    vr = stationary_pair_cholesky(f.a_u, f.a_r, f.gain_r)
+    wq = stationary_pair_cholesky(f.a_w, f.a_q, f.gain_q)
+    n = normals
+    xi = jnp.stack([
+        f.sigma_u / jnp.sqrt(1.0 - 0.5 * f.a_u) * n[0],
+        f.sigma_u * vr[0] * n[1],
+        f.sigma_w * wq[0] * n[2],
+        f.sigma_p / jnp.sqrt(1.0 - 0.5 * f.a_p) * n[3],
+        f.sigma_w * (wq[1] * n[2] + wq[2] * n[4]),
+        f.sigma_u * (vr[1] * n[1] + vr[2] * n[5]),
+    ])
+    return jnp.where(moving, xi, 0.0)
 
 
 def turbulence_to_frames(xi, heading, ned_to_body):
