@@ -145,6 +145,23 @@ def test_quick_run_writes_report_metrics_and_figures(quick_run):
     assert names == {s.name for s in scenarios(quick=True)}
 
 
+def test_quick_run_compares_the_stationary_start_with_developed_jsbsim(quick_run):
+    """x8jax episodes started stationary carry JSBSim's long-run turbulence intensity, within
+    three combined standard errors per channel."""
+    out, done = quick_run
+    assert done.returncode == 0, done.stderr[-3000:]
+    stats = json.loads((out / "metrics.json").read_text())["turbulence_statistics"]
+    developed = [r["developed"] for r in stats if r["developed"] is not None]
+    assert developed and all(r["earth"] == "flat" for r in stats if r["developed"])
+    for d in developed:
+        for channel in ("u", "v", "w"):
+            ours, jsb = d["jax_stationary"][channel], d["jsbsim_developed"][channel]
+            assert jsb["rms"] > 1.0  # m/s: the burn-in developed the moderate turbulence
+            tolerance = 3.0 * np.hypot(ours["rms_se"], jsb["rms_se"])
+            assert abs(ours["rms"] - jsb["rms"]) <= tolerance, (channel, ours, jsb)
+    assert "Stationary start against developed turbulence" in (out / "report.md").read_text()
+
+
 def test_scenarios_cover_every_kind_level_and_variant():
     everything = scenarios()
     assert {s.kind for s in everything} == set(KINDS)

@@ -32,6 +32,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     jsbsim_seeds, jax_episodes = (16, 64) if args.quick else (64, 256)
+    developed_seeds = 8 if args.quick else 16  # JSBSim flights of 120 s: the slow part
     chosen = scenarios(args.quick)
     gravity = compare.effective_gravity_wgs84(x8_params())
     results = []
@@ -40,7 +41,8 @@ def main(argv=None) -> int:
         for earth in EARTHS:
             t = time.perf_counter()
             if s.kind == "turbulence_stats":
-                r = compare.run_stats(s, earth, jsbsim_seeds, jax_episodes)
+                r = compare.run_stats(s, earth, jsbsim_seeds, jax_episodes,
+                                      developed_seeds=developed_seeds)
             else:
                 r = compare.run_trace(s, earth)
                 if earth == "wgs84":

@@ -2,7 +2,9 @@
 
 Trace scenarios compare x8jax and JSBSim frame by frame (largest absolute error per state over
 the 20 s). ``turbulence_stats`` compares ensembles: JSBSim over several seeds, x8jax over its
-own ``jax.random`` normals, both against the discrete Dryden forms JSBSim integrates.
+own ``jax.random`` normals, both against the discrete Dryden forms JSBSim integrates; and
+x8jax's stationary start (the filters drawn from their stationary law, as the paper's episodes
+began in JSBSim 1.1.13's developed turbulence) against JSBSim after a long burn-in.
 
 Earth modes: ``flat`` flies JSBSim over the nearly flat planet and gives x8jax that planet's
 gravity at 600 m (`X8Params.gravity`); ``wgs84`` flies JSBSim's rotating WGS84 Earth against the
@@ -20,17 +22,20 @@ import jax.numpy as jnp
 import numpy as np
 
 from x8jax.params import FT, X8Params
-from x8jax.wind import turbulence_scales
+from x8jax.wind import stationary_turbulence, turbulence_scales
 from validation.jsbsim_model import check_earth, flat_planet_gravity, write_aircraft
 from validation.jsbsim_rng import turbulence_normals
-from validation.runner import (DT, INITIAL_ALTITUDE, STATES, fly_jax, fly_jsbsim, load_x8,
-                               make_plan, start_jsbsim)
+from validation.runner import (DT, INITIAL_AIRSPEED, INITIAL_ALTITUDE, STATES, fly_jax,
+                               fly_jsbsim, load_x8, make_plan, start_jsbsim)
 from validation.scenarios import STEPS, Scenario
 
 ANGLES = ("phi", "psi")  # wrapped before differencing (theta lives in [-pi/2, pi/2])
 WGS84_ROTATION = 7.292115e-5  # rad/s, the rotation rate of JSBSim's default Earth
 CHANNELS = ("u", "v", "w")  # linear turbulence channels
 LAGS = (0.05, 0.1, 0.25, 0.5, 1.0)  # s, autocorrelation lags reported
+BURN_IN_STEPS = 10000  # 100 s of JSBSim before its developed turbulence is measured (3.4 tau_u)
+LEVEL_PITCH_DEG = 2.3  # the PID's pitch target that holds 600 m in a horizontal wind (x8jax:
+#                        within 6 m over 120 s), so the burn-in ends where the episodes start
 
 
 def earth_params(p: X8Params, earth: str) -> X8Params:
@@ -159,6 +164,7 @@ class StatsResult:
     jax_rms_time: np.ndarray  # (frames, 3) ensemble RMS against time
     jsbsim_rms_time: np.ndarray
     episodes: tuple  # (x8jax, JSBSim)
+    developed: dict | None = None  # stationary start against JSBSim after a burn-in (flat only)
 
 
 def jsbsim_seed_list(seed: int, count: int) -> list[int]:
@@ -167,9 +173,54 @@ def jsbsim_seed_list(seed: int, count: int) -> list[int]:
     return [int(x) for x in np.random.default_rng(seed).integers(1, 2**31 - 1, count)]
 
 
+def stationary_starts(plan, p: X8Params, key, episodes: int) -> np.ndarray:
+    """(episodes, 6) filter states drawn from the stationary law at the plan's initial
+    altitude and airspeed relative to its steady wind (what `AttitudeEnv.reset` draws)."""
+    config = plan.wind_config()
+    velocity = jnp.stack([jnp.asarray(INITIAL_AIRSPEED, plan.inputs.dtype), 0.0, 0.0])
+    airspeed = jnp.linalg.norm(velocity - config.steady_ned)
+    draw = lambda n: stationary_turbulence(n, config, INITIAL_ALTITUDE, airspeed, p.span, DT)
+    normals = jax.random.normal(key, (episodes, 6), plan.inputs.dtype)
+    return np.asarray(jax.vmap(draw)(normals))
+
+
+def level_flight(s: Scenario) -> Scenario:
+    """``s`` with its steady wind made horizontal and a pitch target that holds the altitude:
+    the turbulence scales depend on altitude, and the scenario's own wind (a cube draw with a
+    4.5 m/s downward part) would take the X8 down 350 m during a long burn-in."""
+    horizontal = (s.wind_direction[0], s.wind_direction[1], 0.0)
+    return dataclasses.replace(s, wind_direction=horizontal,
+                               target_deg=(s.target_deg[0], LEVEL_PITCH_DEG))
+
+
+def developed_statistics(s: Scenario, p: X8Params, jsbsim_seeds: int, jax_episodes: int,
+                         steps: int = STEPS, burn_in: int = BURN_IN_STEPS) -> dict:
+    """x8jax episodes started stationary against the last ``steps`` frames of JSBSim flights
+    of ``burn_in + steps`` frames (JSBSim >= 1.2 starts its filters at zero), both in
+    `level_flight` of ``s``."""
+    s = level_flight(s)
+    jsb, altitudes = [], []
+    for seed in jsbsim_seed_list(s.seed + 1, jsbsim_seeds):
+        plan = dataclasses.replace(s, seed=seed).plan(None, burn_in + steps)
+        trace = fly_jsbsim(s.params, plan)
+        jsb.append(turbulence_channels(trace, plan)[burn_in:])
+        altitudes.append(trace["h"][burn_in:])
+    plan = s.plan(None, steps)
+    key_normals, key_starts = jax.random.split(jax.random.PRNGKey(s.seed + 1))
+    normals = jax.random.normal(key_normals, (jax_episodes, steps, 4), plan.inputs.dtype)
+    starts = stationary_starts(plan, p, key_starts, jax_episodes)
+    ours = np.stack([turbulence_channels(fly_jax(p, plan.replace(
+        normals=n, turbulence_start=x)), plan) for n, x in zip(normals, starts)])
+    return {"jax_stationary": ensemble_statistics(ours),
+            "jsbsim_developed": ensemble_statistics(np.stack(jsb)),
+            "episodes": (jax_episodes, jsbsim_seeds), "burn_in_s": burn_in * DT,
+            "jsbsim_altitude_range": (float(np.min(altitudes)), float(np.max(altitudes)))}
+
+
 def run_stats(s: Scenario, earth: str, jsbsim_seeds: int, jax_episodes: int,
-              steps: int = STEPS) -> StatsResult:
-    """Ensembles of ``s``: JSBSim over scattered seeds, x8jax over its own jax.random normals."""
+              steps: int = STEPS, developed_seeds: int = 0) -> StatsResult:
+    """Ensembles of ``s``: JSBSim over scattered seeds, x8jax over its own jax.random normals;
+    over the flat Earth with ``developed_seeds`` > 0 also `developed_statistics`."""
     p = earth_params(s.params, earth)
     jsb_traces, jsb_channels = [], []
     for seed in jsbsim_seed_list(s.seed, jsbsim_seeds):
@@ -193,4 +244,6 @@ def run_stats(s: Scenario, earth: str, jsbsim_seeds: int, jax_episodes: int,
         max_abs_err={k: abs(spread_jax[k] - spread_jsb[k]) for k in STATES},
         jax_rms_time=np.sqrt(np.mean(jax_channels**2, axis=0)),
         jsbsim_rms_time=np.sqrt(np.mean(jsb_channels**2, axis=0)),
-        episodes=(jax_episodes, jsbsim_seeds))
+        episodes=(jax_episodes, jsbsim_seeds),
+        developed=(developed_statistics(s, p, developed_seeds, jax_episodes, steps)
+                   if developed_seeds and earth == "flat" else None))

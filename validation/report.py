@@ -46,7 +46,8 @@ def metrics(results, speed: dict | None) -> dict:
     stats = [{"name": r.scenario.name, "earth": r.earth, "episodes_x8jax": r.episodes[0],
               "seeds_jsbsim": r.episodes[1], "lags_s": list(LAGS),
               **{source: {c: {k: v for k, v in getattr(r, source)[c].items() if k != "rms_time"}
-                          for c in CHANNELS} for source in ("jax", "jsbsim", "dryden")}}
+                          for c in CHANNELS} for source in ("jax", "jsbsim", "dryden")},
+              "developed": r.developed}
              for r in results if isinstance(r, StatsResult)]
     out = {"scenarios": rows, "thresholds_flat": THRESHOLDS,
            "threshold_failures": threshold_failures(results), "turbulence_statistics": stats}
@@ -161,6 +162,47 @@ def stats_rows(stats):
                    " / ".join(f"{x:.3f}" for x in r.dryden[c]["acf"])]
 
 
+def developed_rows(stats):
+    for r in stats:
+        d = r.developed
+        if d is None:
+            continue
+        for c in CHANNELS:
+            ours, jsb = d["jax_stationary"][c], d["jsbsim_developed"][c]
+            yield [r.scenario.turbulence_level, c,
+                   f"{r.jax[c]['rms']:.3f} ± {r.jax[c]['rms_se']:.3f}",
+                   f"{ours['rms']:.3f} ± {ours['rms_se']:.3f}",
+                   f"{jsb['rms']:.3f} ± {jsb['rms_se']:.3f}",
+                   f"{100 * (ours['rms'] / jsb['rms'] - 1):+.1f} %",
+                   " / ".join(f"{x:.3f}" for x in ours["acf"]),
+                   " / ".join(f"{x:.3f}" for x in jsb["acf"])]
+
+
+def developed_section(stats) -> list[str]:
+    """The stationary start of the paper's scenarios against JSBSim's developed turbulence."""
+    rows = list(developed_rows(stats))
+    if not rows:
+        return []
+    d = next(r.developed for r in stats if r.developed is not None)
+    return [
+        "## Stationary start against developed turbulence", "",
+        "The paper's JSBSim 1.1.13 never reset its turbulence filters, so its episodes began in "
+        "developed turbulence; x8jax's scenarios therefore draw the six filter states at reset "
+        "from their stationary law (closed form, `wind.stationary_turbulence`). Here x8jax "
+        f"episodes started that way ({d['episodes'][0]} per level, 20 s) are compared with JSBSim "
+        f"1.3 flights over the flat Earth whose last 20 s follow a {d['burn_in_s']:.0f} s burn-in "
+        f"({d['episodes'][1]} seeds per level), same PID and light wind, the wind made "
+        "horizontal and the pitch target set to hold 600 m so that the burn-in ends at the "
+        "episodes' altitude (JSBSim's measured window spans "
+        f"{d['jsbsim_altitude_range'][0]:.0f}-{d['jsbsim_altitude_range'][1]:.0f} m). RMS over the "
+        "20 s (± standard error over episodes), autocorrelation at lags "
+        f"{', '.join(str(l) for l in LAGS)} s over the second half; the zero-start x8jax "
+        "ensemble of the section above for comparison.", "",
+        *table(["level", "channel", "RMS x8jax zero start", "RMS x8jax stationary",
+                "RMS JSBSim developed", "stationary vs developed", "acf x8jax stationary",
+                "acf JSBSim developed"], rows), ""]
+
+
 def write_report(out: Path, results: list, speed: dict | None, context: dict) -> Path:
     """Figures, report.md and metrics.json in ``out``; returns the report's path."""
     out.mkdir(parents=True, exist_ok=True)
@@ -228,6 +270,7 @@ def write_report(out: Path, results: list, speed: dict | None, context: dict) ->
                   *table(["level", "earth", "channel", "RMS x8jax [m/s]", "RMS JSBSim [m/s]",
                           "RMS Dryden [m/s]", "acf x8jax", "acf JSBSim", "acf Dryden"],
                          stats_rows(stats)), ""]
+    lines += developed_section(stats)
     lines += speed_section(speed)
     lines += [
         "## What had to match, and what was found", "",

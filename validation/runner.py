@@ -60,6 +60,7 @@ class Plan:
     turbulence_w20: jnp.ndarray  # m/s
     turbulence_row: jnp.ndarray  # int, 0 = no turbulence
     normals: jnp.ndarray  # (steps, 4) turbulence normals (JAX side)
+    turbulence_start: jnp.ndarray  # (6,) filter state x8jax starts from (JSBSim 1.3: zero)
     seed: jnp.ndarray  # int, JSBSim's atmosphere/randomseed (the JSBSim side only)
 
     @property
@@ -76,7 +77,7 @@ class Plan:
 
 def make_plan(steps: int, *, inputs=None, target=None, steady_ned=(0.0, 0.0, 0.0),
               gust_ned=(0.0, 0.0, 0.0), gust_steps=(-1, -1), turbulence_w20=0.0,
-              turbulence_row=0, normals=None, seed=0) -> Plan:
+              turbulence_row=0, normals=None, turbulence_start=None, seed=0) -> Plan:
     """A plan in the current default float type; exactly one of ``inputs``, ``target``."""
     if (inputs is None) == (target is None):
         raise ValueError("a plan needs either open-loop inputs or a target, not both")
@@ -93,7 +94,9 @@ def make_plan(steps: int, *, inputs=None, target=None, steady_ned=(0.0, 0.0, 0.0
                 target=f((0.0, 0.0) if target is None else target), steady_ned=f(steady_ned),
                 gust_ned=f(gust_ned), gust_steps=jnp.asarray(gust_steps, jnp.int32),
                 turbulence_w20=f(turbulence_w20), turbulence_row=jnp.asarray(turbulence_row),
-                normals=f(normals), seed=jnp.asarray(int(seed)))
+                normals=f(normals),
+                turbulence_start=f(np.zeros(6) if turbulence_start is None else turbulence_start),
+                seed=jnp.asarray(int(seed)))
 
 
 # --- the controller both simulators run -------------------------------------------------------
@@ -163,7 +166,7 @@ def fly_jax_arrays(p: X8Params, plan: Plan, policy: Policy = PID,
     dtype = plan.inputs.dtype
     config = plan.wind_config()
     body = simulator.initial_body(INITIAL_ALTITUDE, INITIAL_AIRSPEED, dtype)
-    sim = simulator.initialize(p, body, config)
+    sim = simulator.initialize(p, body, config, plan.turbulence_start)
     profile = GustProfile()
 
     def frame(carry, k):
