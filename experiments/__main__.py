@@ -1,4 +1,5 @@
-"""Command line: ``python -m experiments run SWEEP [options]`` and ``python -m experiments list``."""
+"""Command line: ``python -m experiments run SWEEP [options]``, ``python -m experiments list`` and
+``python -m experiments paper-agents [options]`` (the paper's own trained agents in x8jax)."""
 
 from __future__ import annotations
 
@@ -31,9 +32,32 @@ def main(argv=None) -> int:
                                       "their estimated cost on this device")
     lst.add_argument("sweep", nargs="?", default=None)
     lst.add_argument("--preset", default=None, help="estimate one preset (default: all)")
+    agents = sub.add_parser("paper-agents",
+                            help="fly the paper's published PPO/SAC checkpoints and the PID on the "
+                                 "paper's protocol")
+    agents.add_argument("--models", default=None,
+                        help="checkpoints ALGO/VARIANT/seed_N.pt (default ../shared/paper-models)")
+    agents.add_argument("--out", default=None,
+                        help="output directory (default results/paper-agents)")
+    agents.add_argument("--key-sets", type=int, default=4,
+                        help="evaluation key sets per wind setting (PRNGKey(0..N-1))")
+    agents.add_argument("--algos", default=None, help="comma list of ppo, sac (default: all)")
+    agents.add_argument("--variants", default=None,
+                        help="comma list of base, caps, avp, turbulence, gusts (default: all)")
+    agents.add_argument("--refs", default=None,
+                        help="comma list of easy, medium, hard: fly only these (default: all)")
+    agents.add_argument("--levels", default=None,
+                        help="comma list of wind levels off, light, moderate, severe: fly only "
+                             "these (default: all)")
     args = parser.parse_args(argv)
 
     try:
+        if args.command == "paper-agents":
+            from experiments.paper_agents import DEFAULT_OUT, run_paper_agents
+            run_paper_agents(args.models, args.out or DEFAULT_OUT, args.key_sets,
+                             csv_list(args.algos), csv_list(args.variants), csv_list(args.refs),
+                             csv_list(args.levels))
+            return 0
         if args.command == "list":
             list_sweeps([args.sweep] if args.sweep else sorted(SWEEPS),
                         [args.preset] if args.preset else list(PRESETS))

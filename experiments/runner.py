@@ -24,7 +24,7 @@ from experiments.paper_values import paper_value
 from experiments.presets import seeds_for
 from experiments.sweeps import expand
 from experiments import figures
-from experiments.tables import write_csv, write_markdown, write_report
+from experiments.tables import CSV_KEYS, write_csv, write_markdown, write_report
 from x8jax import evaluate_policy, make_params, rollout_targets, targets_rad
 
 RECORD_KEY = ("controller", "variant", "train_scenario", "preset", "config_id", "scenario",
@@ -42,15 +42,20 @@ def load_records(path: str) -> list:
         return json.load(f)
 
 
-def save_records(out_dir: str, records: list) -> None:
-    os.makedirs(out_dir, exist_ok=True)
-    path = os.path.join(out_dir, "summary.json")
+def write_json_atomic(path: str, data) -> None:
+    """``data`` as JSON at ``path``, via a temporary file: a kill never leaves half a file."""
     tmp = path + ".tmp"
     with open(tmp, "w") as f:
-        json.dump(records, f, indent=1)
-    os.replace(tmp, path)  # atomic: a kill never leaves a half-written summary
+        json.dump(data, f, indent=1)
+    os.replace(tmp, path)
+
+
+def save_records(out_dir: str, records: list, csv_keys=CSV_KEYS) -> None:
+    """summary.json (atomically), summary.md and summary.csv (columns ``csv_keys``)."""
+    os.makedirs(out_dir, exist_ok=True)
+    write_json_atomic(os.path.join(out_dir, "summary.json"), records)
     write_markdown(records, os.path.join(out_dir, "summary.md"))
-    write_csv(records, os.path.join(out_dir, "summary.csv"))
+    write_csv(records, os.path.join(out_dir, "summary.csv"), csv_keys)
 
 
 def trajectory_settings(run) -> list:
@@ -83,15 +88,17 @@ def save_trajectories(out_dir, run, policy, params_batch, eval_key) -> None:
 FIGURE_LABELS = {"quick": " [quick preset: indicative]", "tiny": " [tiny preset: smoke run]"}
 
 
-def write_figures(out_dir: str, records: list, preset: str = "paper") -> list:
-    """Every figure the saved results allow; returns the paths written."""
+def write_figures(out_dir: str, records: list, preset: str = "paper",
+                  error_key: str = "rmse_sem", error_label: str = "SEM") -> list:
+    """Every figure the saved results allow; returns the paths written. The wind bars' error
+    bars are each record's ``error_key`` (``error_label`` in the title)."""
     folder = os.path.join(out_dir, "figures")
     os.makedirs(folder, exist_ok=True)
     label = FIGURE_LABELS.get(preset, "")
     written = []
     for scenario in ("turbulence", "gusts"):
         path = os.path.join(folder, f"{scenario}_bars.png")
-        if figures.wind_bars(records, scenario, path, label):
+        if figures.wind_bars(records, scenario, path, label, error_key, error_label):
             written.append(path)
     traj_dir = os.path.join(out_dir, "trajectories")
     for name in sorted(os.listdir(traj_dir)) if os.path.isdir(traj_dir) else []:

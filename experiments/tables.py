@@ -142,8 +142,9 @@ def wind_table(records: list, scenario: str) -> str:
         for i, level in enumerate(LEVELS):
             r = find(rows, controller=controller, variant=variant, refs=refs, level=level)
             ours = fmt_mean_sem(r["rmse"], r.get("rmse_sem")) if r else "-"
-            theirs = (paper.get(controller, {}).get(refs, (None,) * 4)[i]
-                      if WIND_VARIANT.get(controller) == variant else None)
+            theirs = r.get("paper_rmse") if r else None  # as recorded, else the paper's row
+            if theirs is None and WIND_VARIANT.get(controller) == variant:
+                theirs = paper.get(controller, {}).get(refs, (None,) * 4)[i]
             cells.append(f"{ours} / {fmt(theirs)}")
         lines.append(f"| {controller} | {variant} | {refs} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -196,8 +197,12 @@ def training_table(records: list) -> str:
             + "\n".join(rows))
 
 
-def write_report(records: list, path: str, sweep: str, preset: str, figure_paths: list) -> None:
-    """report.md: what was run, the tables, the training costs and every figure, in one page."""
+def write_report(records: list, path: str, sweep: str, preset: str, figure_paths: list,
+                 heading: str | None = None, sections: list | None = None) -> None:
+    """report.md: what was run, the tables, the training costs and every figure, in one page.
+
+    ``heading`` replaces the title and preset note, ``sections`` (Markdown strings) the
+    paper-layout tables, for reports of something other than a sweep."""
     import platform
     import time
     import jax
@@ -212,22 +217,25 @@ def write_report(records: list, path: str, sweep: str, preset: str, figure_paths
         if chosen:
             figures.append(f"### {title}\n\n" + "\n\n".join(
                 f"![{os.path.basename(f)}]({f})" for f in chosen))
-    header = (f"# Report: sweep `{sweep}`, preset `{preset}`\n\n"
-              f"{PRESET_NOTES.get(preset, '')}\n\n"
+    heading = heading or (f"Report: sweep `{sweep}`, preset `{preset}`\n\n"
+                          f"{PRESET_NOTES.get(preset, '')}")
+    header = (f"# {heading}\n\n"
               f"Written {time.strftime('%Y-%m-%d %H:%M:%S %Z')} on {platform.node()} "
               f"({os.cpu_count()} CPUs, jax {jax.__version__}, {device.platform}: "
               f"{device.device_kind}); {len(records)} record(s). Paper values are from "
               f"Olivares et al. (2024).\n\n{INTRO}")
-    body = (result_sections(records)[:-1] + [training_table(records)] + figures
+    sections = result_sections(records)[:-1] if sections is None else sections
+    body = (sections + [training_table(records)] + figures
             + ["Every record, with its bootstrap interval and roll/pitch split: `summary.md`, "
                "`summary.csv` and `summary.json`."])
     with open(path, "w") as f:
         f.write(header + "\n\n" + "\n\n".join(b for b in body if b) + "\n")
 
 
-def write_csv(records: list, path: str) -> None:
+def write_csv(records: list, path: str, keys=CSV_KEYS) -> None:
+    """One row per record, columns ``keys``."""
     with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=CSV_KEYS, extrasaction="ignore")
+        writer = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         writer.writeheader()
         for r in map(with_intervals, records):
-            writer.writerow({k: r.get(k) for k in CSV_KEYS})
+            writer.writerow({k: r.get(k) for k in keys})

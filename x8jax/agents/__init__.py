@@ -3,5 +3,7 @@
 
 Modules: `ppo`, `sac`; shared pieces in `networks`, `normalization`, `replay`, `common`;
 `checkpoint` saves and loads trained policies (PPO, SAC, TD-MPC2) with their config; `resume`
-saves training progress between chunks so an interrupted run resumes with the same bits.
+saves training progress between chunks so an interrupted run resumes with the same bits;
+`paper_checkpoints` turns the paper's published PyTorch agents into PPO and SAC policy
+parameters, read without torch by `torch_checkpoint`'s restricted unpickler.
 """

@@ -1,0 +1,282 @@
+"""The paper's own trained agents flown in x8jax: ``python -m experiments paper-agents``.
+
+Every checkpoint folder found under the models directory (``ALGO/VARIANT/seed_N.pt``, read by
+`x8jax.agents.paper_checkpoints`) flies the paper's protocol for its variant (`PROTOCOL`): no
+wind on easy, medium and hard targets for base, CAPS and AVP; the turbulence (Figure 4) or gusts
+(Figure 5) scenario at every level on easy and medium for the wind-trained ``turbulence`` and
+``gusts`` models, compared with the paper's wind rows (the paper's PPO and SAC wind agents are
+its CAPS variant). The PID flies beside them on the same settings.
+
+A wind setting is flown once per evaluation key set (key set i is ``jax.random.PRNGKey(i)``, so
+key set 0 is the sweeps' key) and summarised by the mean, the spread (standard deviation over key
+sets) and the per-key values; no-wind settings draw nothing random and fly key set 0 only. Each
+evaluation is a record of ``DIR/evaluations.json``, keyed by `EVALUATION_KEY` and written
+atomically as soon as it is flown, so a killed run loses nothing and a rerun skips what is
+done; ``summary.json``/``.csv``/``.md``, ``report.md`` and the figures are rebuilt from them.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from experiments.controllers import get_controller, obtain
+from experiments.paper_values import WIND_VARIANT, paper_value
+from experiments.runner import (load_records, log, save_records, save_trajectories,
+                                write_figures, write_json_atomic)
+from experiments.sweeps import NO_WIND_EVALS, WIND_EVALS, Run
+from experiments.tables import CSV_KEYS, fmt, no_wind_tables, wind_table, write_report
+from x8jax import LEVELS, REFERENCE_SETS, evaluate_policy, make_params
+from x8jax.agents.paper_checkpoints import (ALGORITHMS, LAYOUT, SOURCE, available,
+                                            load_paper_agents)
+from x8jax.evaluate import seed_statistics
+
+DEFAULT_OUT = "results/paper-agents"
+MODELS_SUBPATH = Path("shared") / "paper-models"
+EVALUATIONS = "evaluations.json"
+# checkpoint variant -> (what it was trained on, what it flies)
+PROTOCOL = {**{variant: ("nominal", NO_WIND_EVALS) for variant in ("base", "caps", "avp")},
+            "turbulence": ("turbulence_mix", WIND_EVALS["turbulence"]),
+            "gusts": ("gusts_mix", WIND_EVALS["gusts"])}
+EVALUATION_KEY = ("controller", "variant", "scenario", "level", "refs", "key_set")
+SETTING_KEY = EVALUATION_KEY[:-1]
+SUMMARY_CSV_KEYS = CSV_KEYS + ("source", "paper_variant", "n_key_sets", "rmse_spread",
+                               "rmse_rel_error")
+# The settings each scenario's mean signed error is taken over: (levels, reference sets).
+ERROR_SETTINGS = {"nominal": (("off",), ("easy", "medium", "hard")),
+                  **{s: (("light", "moderate", "severe"), ("easy", "medium"))
+                     for s in ("turbulence", "gusts")}}
+SPREAD_LABEL = "std over key sets"
+
+
+def default_models_dir() -> Path:
+    """``../shared/paper-models`` beside the repository, or else beside the working directory."""
+    candidates = [Path(__file__).resolve().parents[1].parent / MODELS_SUBPATH,
+                  Path("..") / MODELS_SUBPATH]
+    for candidate in candidates:
+        if candidate.is_dir():
+            return candidate
+    raise ValueError(f"no --models given and no checkpoints at {' or '.join(map(str, candidates))}"
+                     f": expected {LAYOUT}, from {SOURCE}")
+
+
+def resolve_models_dir(models) -> Path:
+    """The checkpoints' folder: ``models`` (--models) if given, else `default_models_dir`."""
+    if models is None:
+        return default_models_dir()
+    if not Path(models).is_dir():
+        raise ValueError(f"--models {models}: no such directory; expected {LAYOUT}, from "
+                         f"{SOURCE}")
+    return Path(models)
+
+
+def check_choices(option: str, values, allowed) -> None:
+    """Each of ``values`` (None: no choice made) must be one of ``allowed``."""
+    for value in values or ():
+        if value not in allowed:
+            raise ValueError(f"unknown {option} {value!r}; choose from {', '.join(allowed)}")
+
+
+def plan(found: dict, algos=None, variants=None, refs=None, levels=None) -> list:
+    """The checkpoint runs (`Run`s of `PROTOCOL`) for the folders ``found`` ({algo: variants}),
+    kept to the chosen algorithms, variants, reference sets and wind levels, then the PID's run
+    over every setting they fly."""
+    check_choices("algorithm", algos, sorted(ALGORITHMS))
+    check_choices("variant", variants, list(PROTOCOL))
+    check_choices("reference set", refs, list(REFERENCE_SETS))
+    check_choices("wind level", levels, list(LEVELS))
+
+    def keep(e) -> bool:  # --levels limits the wind levels; no-wind settings are level off
+        return ((refs is None or e.refs in refs)
+                and (levels is None or e.scenario == "nominal" or e.level in levels))
+
+    runs = []
+    for algo in sorted(found):
+        for variant in [v for v in PROTOCOL if v in found[algo]]:
+            train_scenario, evaluations = PROTOCOL[variant]
+            chosen = tuple(filter(keep, evaluations))
+            if ((algos is None or algo in algos) and (variants is None or variant in variants)
+                    and chosen):
+                runs.append(Run(algo, variant, train_scenario, chosen))
+    if not runs:
+        raise ValueError(f"no checkpoint to fly for algos={algos} variants={variants} refs={refs} "
+                         f"levels={levels}; found {found or 'none'} (expected {LAYOUT})")
+    flown = {e for r in runs for e in r.evaluations}
+    every = NO_WIND_EVALS + WIND_EVALS["turbulence"] + WIND_EVALS["gusts"]
+    return runs + [Run("pid", "base", "nominal", tuple(e for e in every if e in flown))]
+
+
+def key_sets_for(scenario: str, key_sets: int) -> range:
+    """Evaluation key sets of a scenario: one without wind (nothing random), else ``key_sets``."""
+    return range(1 if scenario == "nominal" else key_sets)
+
+
+def agents(run: Run, models_dir: Path) -> tuple:
+    """``(policy, params batch, fields every record of the run carries)``."""
+    if run.controller == "pid":
+        pid = get_controller("pid")  # nothing trained, so no run directory
+        policy, params, _ = obtain(pid, pid.setup("base", None, make_params("nominal"), 1),
+                                   "base", "", log)
+        return policy, params, {"source": "x8jax", "paper_variant": "base"}
+    policy, params, seeds = load_paper_agents(models_dir, run.controller, run.variant)
+    wind_trained = run.train_scenario != "nominal"
+    return policy, params, {
+        "source": "paper-checkpoint", "seeds": seeds,
+        "checkpoints": str(models_dir / run.controller / run.variant),
+        "paper_variant": WIND_VARIANT[run.controller] if wind_trained else run.variant}
+
+
+def setting_summary(evaluations: list) -> dict:
+    """One setting's record from its key sets' evaluations: mean over key sets (per seed, then
+    mean and SEM over seeds), spread over key sets, per-key values, the paper's value and our
+    signed relative error against it."""
+    evaluations = sorted(evaluations, key=lambda r: r["key_set"])
+    first = evaluations[0]
+    metrics = [r["metrics"] for r in evaluations]
+    per_key = [m["rmse"] for m in metrics]
+    record = {k: v for k, v in first.items() if k not in ("key_set", "metrics")}
+    record.update(seed_statistics({name: np.mean([m[f"{name}_per_seed"] for m in metrics], 0)
+                                   for name in ("rmse", "fluct")}))
+    record.update(
+        roll_rmse=float(np.mean([m["roll_rmse"] for m in metrics])),
+        pitch_rmse=float(np.mean([m["pitch_rmse"] for m in metrics])),
+        n_out_of_bounds=int(sum(m["n_out_of_bounds"] for m in metrics)),
+        key_sets=[r["key_set"] for r in evaluations], n_key_sets=len(evaluations),
+        rmse_per_key=per_key,
+        rmse_spread=float(np.std(per_key, ddof=1)) if len(per_key) > 1 else None,
+        **paper_value(first["controller"], first["paper_variant"], first["scenario"],
+                      first["level"], first["refs"]))
+    paper = record.get("paper_rmse")
+    record["rmse_rel_error"] = None if paper is None else (record["rmse"] - paper) / paper
+    return record
+
+
+def summarize(evaluations: list) -> list:
+    """One record per setting (`SETTING_KEY`), in the order the settings were first flown."""
+    groups = {}
+    for r in evaluations:
+        groups.setdefault(tuple(r[k] for k in SETTING_KEY), []).append(r)
+    return [setting_summary(group) for group in groups.values()]
+
+
+def signed_percent(value) -> str:
+    return "-" if value is None else f"{100 * value:+.2f} %"
+
+
+def comparison_table(records: list) -> str:
+    """Every setting: ours (mean over key sets) ± spread and ± SEM, the paper's, signed error."""
+    lines = ["### Ours beside the paper", "",
+             "| controller | variant | source | scenario | level | refs | seeds | key sets | "
+             f"avg RMSE | ± {SPREAD_LABEL} | ± SEM (seeds) | paper | signed error |",
+             "|" + "---|" * 13]
+    for r in records:
+        lines.append(f"| {r['controller']} | {r['variant']} | {r['source']} | {r['scenario']} | "
+                     f"{r['level']} | {r['refs']} | {r['n_seeds']} | {r['n_key_sets']} | "
+                     f"{fmt(r['rmse'])} | {fmt(r['rmse_spread'])} | {fmt(r['rmse_sem'])} | "
+                     f"{fmt(r.get('paper_rmse'))} | {signed_percent(r['rmse_rel_error'])} |")
+    return "\n".join(lines)
+
+
+def error_summary(records: list) -> str:
+    """Per (controller, variant, scenario): the mean and the largest signed error against the
+    paper over `ERROR_SETTINGS` (no wind: easy/medium/hard; wind: light/moderate/severe x
+    easy/medium), and how many of those settings were flown."""
+    groups = {}
+    for r in records:
+        levels, refs = ERROR_SETTINGS[r["scenario"]]
+        if r["rmse_rel_error"] is not None and r["level"] in levels and r["refs"] in refs:
+            groups.setdefault((r["controller"], r["variant"], r["scenario"]), []).append(
+                r["rmse_rel_error"])
+    if not groups:
+        return ""
+    lines = ["### Signed error against the paper", "",
+             "| controller | variant | scenario | over | settings flown | mean signed error | "
+             "largest |error| |", "|" + "---|" * 7]
+    for (controller, variant, scenario), errors in groups.items():
+        levels, refs = ERROR_SETTINGS[scenario]
+        over = "/".join(refs) if scenario == "nominal" else f"{'/'.join(levels)} x {'/'.join(refs)}"
+        lines.append(f"| {controller} | {variant} | {scenario} | {over} | {len(errors)} of "
+                     f"{len(levels) * len(refs)} | {signed_percent(np.mean(errors))} | "
+                     f"{100 * max(map(abs, errors)):.2f} % |")
+    return "\n".join(lines)
+
+
+HEADING = ("Report: the paper's agents in x8jax\n\n"
+           "The paper's own trained PPO and SAC agents (its published checkpoints, from "
+           f"{SOURCE}) flown in x8jax on the paper's protocol, with x8jax's PID beside them. "
+           "Wind settings are flown once per evaluation key set (key set i = PRNGKey(i)); ours "
+           f"is their mean, ± {SPREAD_LABEL} their standard deviation, ± SEM the standard error "
+           "over the trained seeds of the key-set mean. The wind-trained checkpoints "
+           "(variants turbulence, gusts) are compared with the paper's wind rows, which are "
+           "its CAPS agents; signed error = (ours - paper) / paper.")
+
+
+def write_outputs(out_dir: str, records: list) -> list:
+    """Figures (wind bars with the key-set spread), then report.md with the tables."""
+    written = write_figures(out_dir, records, error_key="rmse_spread", error_label=SPREAD_LABEL)
+    sections = [error_summary(records), comparison_table(records), no_wind_tables(records),
+                wind_table(records, "turbulence"), wind_table(records, "gusts")]
+    write_report(records, os.path.join(out_dir, "report.md"), "paper-agents", "paper",
+                 [os.path.relpath(p, out_dir) for p in written], heading=HEADING,
+                 sections=[s for s in sections if s])
+    return written
+
+
+def run_paper_agents(models=None, out_dir: str = DEFAULT_OUT, key_sets: int = 4, algos=None,
+                     variants=None, refs=None, levels=None) -> list:
+    """Fly (or resume) every chosen checkpoint and the PID; returns the summary records."""
+    if key_sets < 1:
+        raise ValueError(f"--key-sets must be at least 1, got {key_sets}")
+    models_dir = resolve_models_dir(models)
+    found = available(models_dir)
+    for algo, names in found.items():
+        for name in names:
+            if name not in PROTOCOL:
+                log(f"  {algo}/{name}: skipped, no protocol for variant {name!r} "
+                    f"(known: {', '.join(PROTOCOL)})")
+    runs = plan(found, algos, variants, refs, levels)
+    os.makedirs(out_dir, exist_ok=True)
+    evaluations_path = os.path.join(out_dir, EVALUATIONS)
+    evaluations = load_records(evaluations_path)
+    done = {tuple(r[k] for k in EVALUATION_KEY) for r in evaluations}
+    total = sum(len(key_sets_for(e.scenario, key_sets)) for r in runs for e in r.evaluations)
+    log(f"paper-agents: {len(runs)} run(s), {total} evaluation(s), checkpoints {models_dir} -> "
+        f"{out_dir}  [{jax.devices()[0].platform}]")
+    start, finished = time.time(), 0
+    for run in runs:
+        settings = [(e, k) for e in run.evaluations for k in key_sets_for(e.scenario, key_sets)]
+        todo = [(e, k) for e, k in settings
+                if (run.controller, run.variant, e.scenario, e.level, e.refs, k) not in done]
+        finished += len(settings) - len(todo)
+        if not todo:
+            log(f"  {run.controller}/{run.variant}: all done, skipped")
+            continue
+        policy, params, fields = agents(run, models_dir)
+        for e, k in todo:
+            t0 = time.time()
+            metrics = evaluate_policy(policy, params, make_params(e.scenario, e.level), e.refs,
+                                      key=jax.random.PRNGKey(k))
+            evaluations.append({"controller": run.controller, "variant": run.variant,
+                                "train_scenario": run.train_scenario, **vars(e), "key_set": k,
+                                **fields, "metrics": metrics})
+            write_json_atomic(evaluations_path, evaluations)
+            records = summarize(evaluations)
+            save_records(out_dir, records, SUMMARY_CSV_KEYS)
+            finished += 1
+            paper = paper_value(run.controller, fields["paper_variant"], e.scenario, e.level,
+                                e.refs).get("paper_rmse")
+            log(f"  [{finished}/{total}] {run.controller}/{run.variant} {e.scenario} {e.level} "
+                f"{e.refs} key set {k}: rmse {metrics['rmse']:.4f} (paper {fmt(paper)}) "
+                f"({time.time() - t0:.1f} s, {time.time() - start:.0f} s elapsed)")
+        save_trajectories(out_dir, run, policy, params, 0)
+        write_outputs(out_dir, summarize(evaluations))
+    records = summarize(evaluations)
+    save_records(out_dir, records, SUMMARY_CSV_KEYS)
+    written = write_outputs(out_dir, records)
+    log(f"wrote {out_dir}/summary.json, summary.csv, summary.md, report.md and {len(written)} "
+        f"figure(s) ({time.time() - start:.0f} s)")
+    return records

@@ -1,0 +1,66 @@
+"""``python -m experiments paper-agents`` on a small part of the protocol: files, records,
+resume."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from experiments.__main__ import main
+
+MODELS = Path(__file__).resolve().parents[2] / "shared" / "paper-models"
+
+
+def test_bad_options_are_clear_errors(tmp_path, capsys):
+    assert main(["paper-agents", "--models", str(tmp_path / "nowhere")]) == 2
+    err = capsys.readouterr().err
+    assert "nowhere" in err and "ALGO/VARIANT/seed_N.pt" in err and "FW-FlightControl" in err
+    if MODELS.is_dir():
+        assert main(["paper-agents", "--models", str(MODELS), "--variants", "huge"]) == 2
+        assert "unknown variant 'huge'" in capsys.readouterr().err
+        assert main(["paper-agents", "--models", str(MODELS), "--refs", "extreme"]) == 2
+        assert "easy, medium, hard" in capsys.readouterr().err
+    assert main(["paper-agents", "--key-sets", "0"]) == 2
+    assert "--key-sets must be at least 1, got 0" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not MODELS.is_dir(), reason=f"no checkpoints at {MODELS}")
+def test_one_variant_and_the_pid_fly_and_a_rerun_skips(tmp_path, capsys):
+    out = tmp_path / "agents"
+    argv = ["paper-agents", "--models", str(MODELS), "--out", str(out), "--algos", "ppo",
+            "--variants", "base,turbulence", "--refs", "easy", "--levels", "light",
+            "--key-sets", "2"]
+    assert main(argv) == 0
+    assert "[6/6] pid/base turbulence light easy key set 1" in capsys.readouterr().out
+    records = json.loads((out / "summary.json").read_text())
+    settings = {(r["controller"], r["variant"], r["scenario"], r["level"], r["refs"]): r
+                for r in records}
+    assert set(settings) == {("ppo", "base", "nominal", "off", "easy"),
+                             ("ppo", "turbulence", "turbulence", "light", "easy"),
+                             ("pid", "base", "nominal", "off", "easy"),
+                             ("pid", "base", "turbulence", "light", "easy")}
+    base = settings[("ppo", "base", "nominal", "off", "easy")]
+    assert base["source"] == "paper-checkpoint" and base["seeds"] == [1, 2164, 2989, 4508, 6930]
+    assert base["paper_rmse"] == 0.0313 and abs(base["rmse_rel_error"]) < 0.02
+    assert base["n_key_sets"] == 1 and base["rmse_spread"] is None
+    wind = settings[("ppo", "turbulence", "turbulence", "light", "easy")]
+    assert wind["paper_variant"] == "caps" and wind["paper_rmse"] == 0.0348  # Figure 4, PPO
+    assert wind["n_key_sets"] == 2 and len(wind["rmse_per_key"]) == 2
+    assert wind["rmse"] == pytest.approx(sum(wind["rmse_per_key"]) / 2)
+    assert wind["rmse_spread"] > 0 and wind["n_seeds"] == 5
+    pid = settings[("pid", "base", "turbulence", "light", "easy")]
+    assert pid["source"] == "x8jax" and pid["paper_rmse"] == 0.0324
+    assert len(json.loads((out / "evaluations.json").read_text())) == 6
+    report = (out / "report.md").read_text()
+    assert "Signed error against the paper" in report
+    assert "| ppo | turbulence | turbulence |" in report
+    assert "0.0348" in report and "turbulence_bars.png" in report
+    assert (out / "summary.csv").read_text().splitlines()[0].endswith("rmse_rel_error")
+    assert "0.0313" in (out / "summary.md").read_text()
+    assert (out / "figures" / "turbulence_bars.png").stat().st_size > 10_000
+
+    assert main(argv) == 0
+    rerun = capsys.readouterr().out
+    assert "ppo/base: all done, skipped" in rerun and "pid/base: all done, skipped" in rerun
+    assert "key set" not in rerun
+    assert json.loads((out / "summary.json").read_text()) == records
