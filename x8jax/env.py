@@ -40,6 +40,7 @@ OBS_NAMES = ("phi", "theta", "airspeed_kmh", "p", "q", "r", "err_phi", "err_thet
 class WindDistribution:
     """How an episode's wind is drawn at reset. Zero directions mean "random" (cube rule); each
     gust of an episode draws its own direction, as the paper's environment does.
+    ``gust_direction`` is one (3,) direction for every gust or a (gusts, 3) row per gust.
 
     ``turbulence_start`` says where the turbulence filters start an episode: ``"stationary"``
     (drawn from their stationary distribution, as in the paper's JSBSim 1.1.13, which kept the
@@ -120,8 +121,10 @@ def sample_wind(key, dist: WindDistribution, dtype) -> WindConfig:
                                       dist.steady_speed[1])
     steady = steady_speed * chosen_direction(k_dir, dist.steady_direction, dtype)
     peak = jax.random.uniform(k_peak, (), dtype, dist.gust_peak[0], dist.gust_peak[1])
-    gust_keys = jax.random.split(k_gdir, dist.gust_steps.shape[0])
-    gust = peak * jax.vmap(lambda k: chosen_direction(k, dist.gust_direction, dtype))(gust_keys)
+    gusts = dist.gust_steps.shape[0]
+    gust_keys = jax.random.split(k_gdir, gusts)
+    directions = jnp.broadcast_to(dist.gust_direction, (gusts, 3))
+    gust = peak * jax.vmap(lambda k, d: chosen_direction(k, d, dtype))(gust_keys, directions)
     level = jax.random.choice(k_level, 4, p=dist.turbulence_levels)
     return WindConfig(steady_ned=steady, gust_ned=gust,
                       turbulence_w20=jnp.asarray(LEVEL_TURBULENCE_W20, dtype)[level],
@@ -142,15 +145,18 @@ class AttitudeEnv:
     def dtype(self):
         return jnp.zeros(()).dtype  # float32, or float64 under jax_enable_x64
 
-    def reset(self, key, params: EnvParams):
+    def reset(self, key, params: EnvParams, turbulence=None):
+        """A new episode; ``turbulence`` (6,) gives the filter state to start from (a replay
+        carrying it across episodes), None draws it as ``params.wind.turbulence_start`` says."""
         dtype = self.dtype()
         k_target, k_wind = jax.random.split(key)
         k_wind, k_turbulence = jax.random.split(k_wind)
         target = jax.random.uniform(k_target, (2,), dtype, params.target_low, params.target_high)
         config = sample_wind(k_wind, params.wind, dtype)
         body = simulator.initial_body(params.initial_altitude, params.initial_airspeed, dtype)
-        sim = simulator.initialize(params.x8, body, config,
-                                   self.initial_turbulence(k_turbulence, body, config, params))
+        if turbulence is None:
+            turbulence = self.initial_turbulence(k_turbulence, body, config, params)
+        sim = simulator.initialize(params.x8, body, config, turbulence)
         zero2 = jnp.zeros((2,), dtype)
         attitude = simulator.attitude(sim)[:2]
         state = EnvState(sim=sim, wind_config=config, target=target,
@@ -193,16 +199,22 @@ class AttitudeEnv:
         return (~jnp.all(jnp.isfinite(values)) | jnp.any(jnp.abs(sim.body.rates) > params.max_rate)
                 | (sim.air.airspeed * KMH > params.max_airspeed_kmh))
 
-    def step_env(self, key, state: EnvState, action, params: EnvParams):
-        """One step without auto-reset: (obs, state, reward, terminated, truncated, info)."""
+    def step_env(self, key, state: EnvState, action, params: EnvParams, normals=None):
+        """One step without auto-reset: (obs, state, reward, terminated, truncated, info).
+
+        ``normals`` (4,): the frame's turbulence normals (n_u, n_v, n_w, n_p), e.g. JSBSim's
+        own stream; None draws them from ``key``.
+        """
         action = jnp.clip(jnp.asarray(action, state.last_action.dtype), -1.0, 1.0)
         gust_index = gust_trigger(state.time_step, params.wind.gust_steps)
         speed_error = params.airspeed_ref_kmh - state.sim.air.airspeed * KMH
         airspeed_integral = state.airspeed_integral + speed_error * params.dt
         throttle = jnp.clip(params.trim_throttle + params.airspeed_kp * speed_error
                             + params.airspeed_ki * airspeed_integral, 0.0, 1.0)
-        normals = (jax.random.normal(key, (4,), action.dtype) if params.turbulence
-                   else jnp.zeros((4,), action.dtype))
+        if normals is None:
+            normals = (jax.random.normal(key, (4,), action.dtype) if params.turbulence
+                       else jnp.zeros((4,), action.dtype))
+        normals = jnp.asarray(normals, action.dtype)
         sim = simulator.step(params.x8, state.sim, action, throttle, state.wind_config, normals,
                              gust_index, params.dt, params.integrator, params.turbulence,
                              params.gusts, params.wind.gust_profile)

@@ -37,25 +37,42 @@ class Trajectory:
     out_of_bounds: jnp.ndarray  # (..,) True on the step it left them
 
 
-def rollout(policy: Policy, policy_params, env_params: EnvParams, key, num_steps: int,
-            env: AttitudeEnv = AttitudeEnv()) -> Trajectory:
-    """One episode of ``num_steps`` steps (no auto-reset); steps after an exit are masked."""
+def rollout_episode(policy: Policy, policy_params, env_params: EnvParams, key, num_steps: int,
+                    env: AttitudeEnv = AttitudeEnv(), normals=None, turbulence=None):
+    """One episode of ``num_steps`` steps (no auto-reset): (the state it ended in, Trajectory).
+
+    It ends on its last step or on the step that left its bounds; steps after an exit are flown
+    on but masked. ``normals`` (num_steps, 4) drive the turbulence instead of draws from ``key``,
+    and ``turbulence`` (6,) is the filter state to start from (see `AttitudeEnv.reset`): what a
+    replay of given random numbers needs.
+    """
     key_reset, key_policy, key_steps = jax.random.split(key, 3)
-    obs, state = env.reset(key_reset, env_params)
+    obs, state = env.reset(key_reset, env_params, turbulence)
     policy_state = policy.init(key_policy)
 
-    def one_step(carry, step_key):
-        obs, state, policy_state, alive = carry
+    def one_step(carry, xs):
+        obs, state, end, policy_state, alive = carry
+        step_key, step_normals = xs
         k_act, k_env = jax.random.split(step_key)
         action, policy_state = policy.act(policy_params, policy_state, obs, k_act)
-        obs, state, _, _, truncated, info = env.step_env(k_env, state, action, env_params)
+        obs, state, _, _, truncated, info = env.step_env(k_env, state, action, env_params,
+                                                         step_normals)
+        end = jax.tree.map(lambda new, old: jnp.where(alive, new, old), state, end)
         record = Trajectory(attitude=obs[:2], target=state.target, surfaces=info["surfaces"],
                             action=action, alive=alive, out_of_bounds=info["out_of_bounds"] & alive)
-        return (obs, state, policy_state, alive & ~info["out_of_bounds"]), record
+        return (obs, state, end, policy_state, alive & ~info["out_of_bounds"]), record
 
-    carry = (obs, state, policy_state, jnp.asarray(True))
-    _, traj = jax.lax.scan(one_step, carry, jax.random.split(key_steps, num_steps))
-    return traj
+    carry = (obs, state, state, policy_state, jnp.asarray(True))
+    xs = (jax.random.split(key_steps, num_steps), normals)
+    (_, _, end, _, _), traj = jax.lax.scan(one_step, carry, xs)
+    return end, traj
+
+
+def rollout(policy: Policy, policy_params, env_params: EnvParams, key, num_steps: int,
+            env: AttitudeEnv = AttitudeEnv(), normals=None, turbulence=None) -> Trajectory:
+    """The Trajectory of `rollout_episode`."""
+    return rollout_episode(policy, policy_params, env_params, key, num_steps, env, normals,
+                           turbulence)[1]
 
 
 def rollout_targets(policy: Policy, policy_params, env_params: EnvParams, targets, key,
