@@ -21,8 +21,8 @@ def fly(p, commands, throttle=0.0, body=None, config=None, dt=0.01, integrator="
     state = simulator.initialize(p, body, config)
 
     def one(s, u):
-        s = simulator.step(p, s, u, throttle, config, jnp.zeros(4), -1, dt, integrator,
-                           turbulence=False, gusts=False)
+        s = simulator.step(p, s, u, throttle, config, jnp.zeros(4), -1, dt,
+                           simulator.SimSwitches(integrator, turbulence=False, gusts=False))
         return s, s
 
     return jax.lax.scan(one, state, jnp.asarray(commands))[1]

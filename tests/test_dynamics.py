@@ -88,7 +88,7 @@ def test_gradient_through_a_step_is_finite(x8):
         s = state
         for _ in range(3):
             s = simulator.step(x8, s, jnp.stack([0.0, elevator]), 0.2, config, jnp.zeros(4),
-                               -1, 0.01, turbulence=False, gusts=False)
+                               -1, 0.01, simulator.SimSwitches(turbulence=False, gusts=False))
         return s.derivatives.rates_dot[1]
 
     g = jax.grad(pitch_rate_after)(0.1)

@@ -22,11 +22,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from x8jax.params import FT, X8Params
-from x8jax.wind import stationary_turbulence, turbulence_scales
+from x8jax.env import AttitudeEnv
+from x8jax.wind import turbulence_scales
 from validation.jsbsim_model import check_earth, flat_planet_gravity, write_aircraft
 from validation.jsbsim_rng import turbulence_normals
-from validation.runner import (DT, INITIAL_AIRSPEED, INITIAL_ALTITUDE, STATES, fly_jax,
-                               fly_jsbsim, load_x8, make_plan, start_jsbsim)
+from validation.runner import (DT, ENV, INITIAL_ALTITUDE, STATES, fly_jax, fly_jsbsim, load_x8,
+                               make_plan, start_jsbsim)
 from validation.scenarios import STEPS, Scenario
 
 ANGLES = ("phi", "psi")  # wrapped before differencing (theta lives in [-pi/2, pi/2])
@@ -174,14 +175,10 @@ def jsbsim_seed_list(seed: int, count: int) -> list[int]:
 
 
 def stationary_starts(plan, p: X8Params, key, episodes: int) -> np.ndarray:
-    """(episodes, 6) filter states drawn from the stationary law at the plan's initial
-    altitude and airspeed relative to its steady wind (what `AttitudeEnv.reset` draws)."""
-    config = plan.wind_config()
-    velocity = jnp.stack([jnp.asarray(INITIAL_AIRSPEED, plan.inputs.dtype), 0.0, 0.0])
-    airspeed = jnp.linalg.norm(velocity - config.steady_ned)
-    draw = lambda n: stationary_turbulence(n, config, INITIAL_ALTITUDE, airspeed, p.span, DT)
-    normals = jax.random.normal(key, (episodes, 6), plan.inputs.dtype)
-    return np.asarray(jax.vmap(draw)(normals))
+    """(episodes, 6) filter states drawn as `AttitudeEnv.reset` draws a stationary start."""
+    params = ENV.replace(x8=p, turbulence=True)
+    draw = lambda k: AttitudeEnv().initial_turbulence(k, plan.wind_config(), params)
+    return np.asarray(jax.vmap(draw)(jax.random.split(key, episodes)))
 
 
 def level_flight(s: Scenario) -> Scenario:

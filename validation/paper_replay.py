@@ -20,10 +20,11 @@ episode that leaves its bounds is flown again with the same seed from the filter
 ended in, as the paper deleted and reflew such episodes, up to ``max_attempts`` attempts; one
 still out of bounds then counts as `x8jax.evaluate` counts it.
 
-One difference remains, in the filters' airspeed: JSBSim 1.1.13 takes the previous frame's true
-airspeed, turbulence included (``check_jsbsim_1113.py`` replays its filters with it), x8jax the
-airspeed without turbulence, as JSBSim 1.3. The replay of severe turbulence therefore lands up
-to 11 % above the paper's values (light and moderate within 3 %; gusts within 1 %).
+The filters' airspeed follows the settings: by default (``turbulence_airspeed="true"``) JSBSim
+1.1.13's, the previous frame's true airspeed with the turbulence in it, which
+``check_jsbsim_1113.py`` confirms by replaying 1.1.13's filters exactly. (With JSBSim 1.3's
+airspeed, relative to the steady wind and gust, the replay of severe turbulence lands up to
+11 % above the paper; with 1.1.13's, within 2 % at every level.)
 
 The host builds each level's per-episode inputs with numpy; one jitted program per level scans
 the episodes, carrying the filter state (and the stream position), vmapped over the policy's

@@ -44,6 +44,9 @@ ENV = EnvParams()  # the task's constants: dt, initial condition, airspeed PI
 DT = ENV.dt
 INITIAL_ALTITUDE = ENV.initial_altitude
 INITIAL_AIRSPEED = ENV.initial_airspeed
+# JSBSim 1.3's wind models: every model on, the turbulence filters scaled with the airspeed
+# relative to the steady wind and gust (JSBSim 1.1.13, which the paper ran, used the true one).
+JSBSIM_13 = simulator.SimSwitches(turbulence=True, gusts=True, turbulence_airspeed="relative")
 MILSPEC = 3  # JSBSim's atmosphere/turb-type for the MIL-F-8785C Dryden model
 
 
@@ -175,8 +178,7 @@ def fly_jax_arrays(p: X8Params, plan: Plan, policy: Policy = PID,
         action, throttle, c = control_step(policy, policy_params, c, m, k == 0,
                                             plan.inputs[k], plan.closed_loop, plan.target)
         sim = simulator.step(p, sim, action, throttle, config, plan.normals[k],
-                             gust_trigger(k, plan.gust_steps), DT,
-                             "jsbsim", True, True, profile)
+                             gust_trigger(k, plan.gust_steps), DT, JSBSIM_13, profile)
         return (sim, c), jax_record(sim)
 
     _, records = jax.lax.scan(frame, (sim, controller_init(policy, dtype)),

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from x8jax import simulator
@@ -83,10 +84,41 @@ class EnvParams:
     # Bounds.
     max_rate: float = 35.0
     max_airspeed_kmh: float = 400.0
-    # Static switches: the integrator, and whether turbulence and gusts are simulated at all.
+    # Static switches (see `simulator.SimSwitches`): the integrator, the turbulence filters'
+    # airspeed, and whether turbulence and gusts are simulated at all (`make_params` derives
+    # these two from the wind; `check_switches` refuses a wind they would silently ignore).
     integrator: str = struct.field(pytree_node=False, default="jsbsim")
+    turbulence_airspeed: str = struct.field(pytree_node=False, default="true")
     turbulence: bool = struct.field(pytree_node=False, default=False)
     gusts: bool = struct.field(pytree_node=False, default=False)
+
+    @property
+    def switches(self) -> simulator.SimSwitches:
+        return simulator.SimSwitches(self.integrator, self.turbulence, self.gusts,
+                                     self.turbulence_airspeed)
+
+
+def is_concrete(x) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
+def check_switches(params: EnvParams) -> None:
+    """Raise on unknown static choices (`simulator.SimSwitches` names what is allowed), and if
+    a (concrete) wind distribution draws turbulence or gusts that the switches leave off: an
+    EnvParams whose wind was replaced after `make_params` derived them. Traced values cannot
+    be checked; reset and step check at trace time, when settings closed over are concrete."""
+    params.switches  # noqa: B018 -- building the switches validates them
+    wind = params.wind
+    if not (is_concrete(wind.turbulence_levels) and is_concrete(wind.gust_peak)):
+        return
+    for switch, needed, what in (
+            ("turbulence", np.any(np.asarray(wind.turbulence_levels)[..., 1:] > 0),
+             "turbulence_levels"),
+            ("gusts", np.any(np.asarray(wind.gust_peak) > 0), "gust_peak")):
+        if needed and not getattr(params, switch):
+            raise ValueError(f"EnvParams.{switch} is False but wind.{what} draws {switch}: "
+                             f"the switch went stale (set after a replace of the wind?); build "
+                             f"the settings with make_params or pass {switch}=True")
 
 
 @struct.dataclass
@@ -148,6 +180,7 @@ class AttitudeEnv:
     def reset(self, key, params: EnvParams, turbulence=None):
         """A new episode; ``turbulence`` (6,) gives the filter state to start from (a replay
         carrying it across episodes), None draws it as ``params.wind.turbulence_start`` says."""
+        check_switches(params)
         dtype = self.dtype()
         k_target, k_wind = jax.random.split(key)
         k_wind, k_turbulence = jax.random.split(k_wind)
@@ -155,7 +188,7 @@ class AttitudeEnv:
         config = sample_wind(k_wind, params.wind, dtype)
         body = simulator.initial_body(params.initial_altitude, params.initial_airspeed, dtype)
         if turbulence is None:
-            turbulence = self.initial_turbulence(k_turbulence, body, config, params)
+            turbulence = self.initial_turbulence(k_turbulence, config, params)
         sim = simulator.initialize(params.x8, body, config, turbulence)
         zero2 = jnp.zeros((2,), dtype)
         attitude = simulator.attitude(sim)[:2]
@@ -165,17 +198,20 @@ class AttitudeEnv:
                          error_integral=zero2, airspeed_integral=jnp.zeros((), dtype))
         return self.observe(state), state
 
-    def initial_turbulence(self, key, body, config: WindConfig, params: EnvParams):
-        """The turbulence filter state an episode starts in (None: zero)."""
+    def initial_turbulence(self, key, config: WindConfig, params: EnvParams):
+        """The turbulence filter state an episode starts in (None: zero). A stationary start
+        is drawn at the initial altitude and the held airspeed (``airspeed_ref_kmh``), the
+        conditions the filters ran in before the episode began."""
         start = params.wind.turbulence_start
         if start not in TURBULENCE_STARTS:
             raise ValueError(f"unknown turbulence_start {start!r}; choose one of "
                              f"{TURBULENCE_STARTS}")
         if not params.turbulence or start == "zero":
             return None
-        airspeed = jnp.linalg.norm(body.velocity - config.steady_ned)
-        return stationary_turbulence(jax.random.normal(key, (6,), body.velocity.dtype), config,
-                                     -body.position[2], airspeed, params.x8.span, params.dt)
+        dtype = config.steady_ned.dtype
+        return stationary_turbulence(jax.random.normal(key, (6,), dtype), config,
+                                     params.initial_altitude, params.airspeed_ref_kmh / KMH,
+                                     params.x8.span, params.dt)
 
     def observe(self, state: EnvState) -> jnp.ndarray:
         sim = state.sim
@@ -205,6 +241,7 @@ class AttitudeEnv:
         ``normals`` (4,): the frame's turbulence normals (n_u, n_v, n_w, n_p), e.g. JSBSim's
         own stream; None draws them from ``key``.
         """
+        check_switches(params)
         action = jnp.clip(jnp.asarray(action, state.last_action.dtype), -1.0, 1.0)
         gust_index = gust_trigger(state.time_step, params.wind.gust_steps)
         speed_error = params.airspeed_ref_kmh - state.sim.air.airspeed * KMH
@@ -216,8 +253,7 @@ class AttitudeEnv:
                        else jnp.zeros((4,), action.dtype))
         normals = jnp.asarray(normals, action.dtype)
         sim = simulator.step(params.x8, state.sim, action, throttle, state.wind_config, normals,
-                             gust_index, params.dt, params.integrator, params.turbulence,
-                             params.gusts, params.wind.gust_profile)
+                             gust_index, params.dt, params.switches, params.wind.gust_profile)
         errors = state.target - simulator.attitude(sim)[:2]
         new_state = state.replace(sim=sim, time_step=state.time_step + 1, errors=errors,
                                   error_integral=state.error_integral + errors * params.dt,

@@ -8,6 +8,8 @@ the simulator behind the paper. `initialize` plays the part of JSBSim's ``run_ic
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax.numpy as jnp
 from flax import struct
 
@@ -19,6 +21,34 @@ from x8jax.dynamics import (INTEGRATORS, Derivatives, RigidBody, euler_from_dcm,
 from x8jax.params import X8Params
 from x8jax.wind import (GustProfile, WindConfig, WindState, init_wind, step_gust,
                         step_turbulence, turbulence_to_frames)
+
+
+TURBULENCE_AIRSPEEDS = ("true", "relative")
+
+
+@dataclasses.dataclass(frozen=True)
+class SimSwitches:
+    """The simulator's static choices, compiled into the program.
+
+    ``integrator``: "jsbsim" (JSBSim's schemes) or "rk4". ``turbulence`` and ``gusts``: whether
+    their models run at all (a scenario without them skips the work). ``turbulence_airspeed``:
+    the speed the Dryden filters scale with, "true" (the previous frame's true airspeed,
+    turbulence included: JSBSim 1.1.13, which the paper ran) or "relative" (the new frame's
+    speed relative to the steady wind and gust, turbulence excluded: JSBSim >= 1.2).
+    """
+
+    integrator: str = "jsbsim"
+    turbulence: bool = True
+    gusts: bool = True
+    turbulence_airspeed: str = "true"
+
+    def __post_init__(self):
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"unknown integrator {self.integrator!r}; choose one of "
+                             f"{INTEGRATORS}")
+        if self.turbulence_airspeed not in TURBULENCE_AIRSPEEDS:
+            raise ValueError(f"unknown turbulence_airspeed {self.turbulence_airspeed!r}; choose "
+                             f"one of {TURBULENCE_AIRSPEEDS}")
 
 
 @struct.dataclass
@@ -71,25 +101,26 @@ def initial_body(altitude, airspeed, dtype=jnp.float32) -> RigidBody:
                      rates=jnp.zeros((3,), dtype))
 
 
-def step_wind(p: X8Params, wind: WindState, config: WindConfig, body: RigidBody, normals,
-              gust_index, profile: GustProfile, dt, turbulence: bool, gusts: bool) -> WindState:
-    """Winds of the new frame: gust clock, turbulence filters, total wind.
+def step_wind(p: X8Params, state: SimState, config: WindConfig, body: RigidBody, normals,
+              gust_index, profile: GustProfile, dt, switches: SimSwitches) -> WindState:
+    """Winds of the new frame (``body``, after ``state``): gust clock, turbulence, total wind.
 
     ``gust_index`` is the gust (row of ``config.gust_ned``) that starts on this frame, or -1.
-    ``turbulence`` and ``gusts`` are static switches: a scenario without them skips the work.
     """
+    wind = state.wind
     t = ned_to_body(body.quaternion)
     running, frames, gust = wind.gust_running, wind.gust_frames, wind.gust_now_ned
     peak = wind.gust_peak_ned
-    if gusts:
+    if switches.gusts:
         start = gust_index >= 0
         peak = jnp.where(start, config.gust_ned[jnp.maximum(gust_index, 0)], peak)
         running, frames, gust = step_gust(running, frames, start, peak, profile, dt)
     xi, turb_ned, turb_rates = wind.turbulence, jnp.zeros_like(gust), wind.turbulence_rates
-    if turbulence:
-        v_rel = t @ (body.velocity - config.steady_ned - gust)
-        xi = step_turbulence(wind.turbulence, normals, config, -body.position[2],
-                             jnp.linalg.norm(v_rel), p.span, dt)
+    if switches.turbulence:
+        airspeed = (state.air.airspeed if switches.turbulence_airspeed == "true" else
+                    jnp.linalg.norm(t @ (body.velocity - config.steady_ned - gust)))
+        xi = step_turbulence(wind.turbulence, normals, config, -body.position[2], airspeed,
+                             p.span, dt)
         turb_ned, turb_rates = turbulence_to_frames(xi, config.turbulence_heading, t)
     return WindState(turbulence=xi, gust_running=running, gust_frames=frames, gust_peak_ned=peak,
                      total_ned=config.steady_ned + gust + turb_ned, gust_now_ned=gust,
@@ -97,20 +128,17 @@ def step_wind(p: X8Params, wind: WindState, config: WindConfig, body: RigidBody,
 
 
 def step(p: X8Params, state: SimState, surface_commands, throttle_command, config: WindConfig,
-         normals, gust_index, dt, integrator: str = "jsbsim", turbulence: bool = True,
-         gusts: bool = True, profile: GustProfile = GustProfile()) -> SimState:
+         normals, gust_index, dt, switches: SimSwitches = SimSwitches(),
+         profile: GustProfile = GustProfile()) -> SimState:
     """One frame. ``surface_commands`` (aileron, elevator) in [-1, 1]; ``throttle_command`` in
     [0, 1]; ``gust_index`` the gust that starts on this frame or -1 (see `wind.gust_trigger`)."""
-    if integrator == "jsbsim":
+    if switches.integrator == "jsbsim":
         body, history = propagate_jsbsim(state.body, state.derivatives, dt)
-    elif integrator == "rk4":
+    else:
         body = propagate_rk4(
             state.body, lambda b: derivatives_at(p, b, state.actuators, state.wind)[0], dt)
         history = state.derivatives
-    else:
-        raise ValueError(f"unknown integrator {integrator!r}; choose one of {INTEGRATORS}")
-    wind = step_wind(p, state.wind, config, body, normals, gust_index, profile, dt,
-                     turbulence, gusts)
+    wind = step_wind(p, state, config, body, normals, gust_index, profile, dt, switches)
     actuators = step_actuators(p, state.actuators, surface_commands, throttle_command, dt)
     d, air = derivatives_at(p, body, actuators, wind)
     derivatives = history.replace(acceleration=d.velocity, quaternion_dot=d.quaternion,
