@@ -189,3 +189,39 @@ def test_second_gust_blows_its_own_direction_in_flight():
     gust = np.asarray(gust)
     for index, step in enumerate((550, 1550)):  # mid-gust: the peak itself
         np.testing.assert_allclose(gust[step], peaks[index], rtol=1e-5, atol=1e-5)
+
+
+def test_a_stale_switch_or_unknown_choice_is_refused():
+    """A wind replaced after make_params derived the switches would silently fly no
+    turbulence: refused, as are unknown simulator choices."""
+    stale = make_params("nominal").replace(wind=make_params("turbulence", "severe").wind)
+    with pytest.raises(ValueError, match="turbulence is False.*stale"):
+        AttitudeEnv().reset(jax.random.PRNGKey(0), stale)
+    with pytest.raises(ValueError, match="gusts is False"):
+        make_params("gusts", "light", gusts=False)
+    with pytest.raises(ValueError, match="'indicated'.*relative"):
+        make_params("turbulence", "light", turbulence_airspeed="indicated")
+
+
+@pytest.mark.parametrize("mode", ["true", "relative"])
+def test_turbulence_filters_scale_with_the_chosen_airspeed(mode):
+    """"true": the previous frame's true airspeed (JSBSim 1.1.13); "relative": the new frame's
+    speed relative to the steady wind and gust (JSBSim 1.3)."""
+    env = AttitudeEnv()
+    params = make_params("turbulence", "severe", turbulence_airspeed=mode)
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    for k in jax.random.split(jax.random.PRNGKey(1), 30):  # let turbulence build up
+        _, state, _, _, _, _ = env.step_env(k, state, jnp.zeros(2), params)
+    normals = jnp.array([0.3, -1.2, 0.8, 0.5])
+    _, after, _, _, _, _ = env.step_env(jax.random.PRNGKey(2), state, jnp.zeros(2), params,
+                                        normals)
+    true_airspeed = state.sim.air.airspeed
+    relative = jnp.linalg.norm(after.sim.body.velocity - state.wind_config.steady_ned)
+    expected = {"true": true_airspeed, "relative": relative}[mode]
+    other = {"true": relative, "relative": true_airspeed}[mode]
+    step = lambda v: step_turbulence(state.sim.wind.turbulence, normals, state.wind_config,
+                                     -after.sim.body.position[2], v, params.x8.span, params.dt)
+    np.testing.assert_allclose(np.asarray(after.sim.wind.turbulence), np.asarray(step(expected)),
+                               rtol=1e-5, atol=1e-6)
+    assert abs(float(true_airspeed - relative)) > 0.05  # the two speeds really differ here
+    assert not np.allclose(np.asarray(step(other)), np.asarray(step(expected)), rtol=1e-6)
