@@ -28,7 +28,7 @@ from flax import struct
 
 from x8jax import simulator
 from x8jax.dynamics import euler_angles
-from x8jax.env import EnvParams, KMH
+from x8jax.env import EnvParams, airspeed_throttle, observation
 from x8jax.params import FT, X8Params
 from x8jax.policies import PID, PIDGains, Policy
 from x8jax.wind import GustProfile, WindConfig, gust_trigger, steady_wind_heading
@@ -134,15 +134,12 @@ def control_step(policy: Policy, policy_params, c: ControllerState, m: jnp.ndarr
     phi, theta, _, va, alpha, beta, p, q, r, _ = (m[i] for i in range(len(STATES)))
     errors = jnp.where(first, 0.0, target) - jnp.stack([phi, theta])
     error_integral = c.error_integral + jnp.where(first, 0.0, errors * env.dt)
-    obs = jnp.concatenate([jnp.stack([phi, theta, va * KMH, p, q, r]), errors,
-                           jnp.stack([alpha, beta]), c.last_action, error_integral])
+    obs = observation(jnp.stack([phi, theta]), va, jnp.stack([p, q, r]), errors, alpha, beta,
+                      c.last_action, error_integral)
     policy_action, policy_state = policy.act(policy_params, c.policy_state, obs,
                                              jax.random.PRNGKey(POLICY_KEY))
     action = jnp.where(closed_loop, jnp.clip(policy_action, -1.0, 1.0), command[:2])
-    speed_error = env.airspeed_ref_kmh - va * KMH
-    airspeed_integral = c.airspeed_integral + speed_error * env.dt
-    pi_throttle = jnp.clip(env.trim_throttle + env.airspeed_kp * speed_error
-                           + env.airspeed_ki * airspeed_integral, 0.0, 1.0)
+    pi_throttle, airspeed_integral = airspeed_throttle(env, va, c.airspeed_integral)
     throttle = jnp.where(closed_loop, pi_throttle, command[2])
     return action, throttle, ControllerState(error_integral=error_integral, last_action=action,
                                              airspeed_integral=airspeed_integral,

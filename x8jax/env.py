@@ -133,6 +133,23 @@ class EnvState:
     airspeed_integral: jnp.ndarray  # airspeed PI integral [km/h s]
 
 
+def observation(attitude, airspeed, rates, errors, alpha, beta, last_action, error_integral):
+    """The 14 observed values (`OBS_NAMES`) from the attitude (phi, theta) [rad], airspeed [m/s],
+    body rates (3,), errors (2,) and their integrals, alpha, beta and the last action."""
+    return jnp.concatenate([attitude, jnp.reshape(airspeed * KMH, (1,)), rates, errors,
+                            jnp.stack([alpha, beta]), last_action, error_integral])
+
+
+def airspeed_throttle(params: EnvParams, airspeed, integral):
+    """The airspeed PI on the throttle: ``(throttle, new integral)`` for the airspeed [m/s]
+    and the integral so far of the error [km/h s]."""
+    speed_error = params.airspeed_ref_kmh - airspeed * KMH
+    integral = integral + speed_error * params.dt
+    throttle = jnp.clip(params.trim_throttle + params.airspeed_kp * speed_error
+                        + params.airspeed_ki * integral, 0.0, 1.0)
+    return throttle, integral
+
+
 def random_direction(key, dtype):
     """A unit vector from a point drawn uniformly in the cube [-1, 1]^3."""
     v = jax.random.uniform(key, (3,), dtype, -1.0, 1.0)
@@ -215,10 +232,9 @@ class AttitudeEnv:
 
     def observe(self, state: EnvState) -> jnp.ndarray:
         sim = state.sim
-        return jnp.concatenate([
-            simulator.attitude(sim)[:2], (sim.air.airspeed * KMH)[None], sim.body.rates,
-            state.errors, jnp.stack([sim.air.alpha, sim.air.beta]), state.last_action,
-            state.error_integral])
+        return observation(simulator.attitude(sim)[:2], sim.air.airspeed, sim.body.rates,
+                           state.errors, sim.air.alpha, sim.air.beta, state.last_action,
+                           state.error_integral)
 
     def reward(self, state: EnvState, action, params: EnvParams):
         c_phi, c_theta, c_delta = (params.reward_clips[i] for i in range(3))
@@ -244,10 +260,8 @@ class AttitudeEnv:
         check_switches(params)
         action = jnp.clip(jnp.asarray(action, state.last_action.dtype), -1.0, 1.0)
         gust_index = gust_trigger(state.time_step, params.wind.gust_steps)
-        speed_error = params.airspeed_ref_kmh - state.sim.air.airspeed * KMH
-        airspeed_integral = state.airspeed_integral + speed_error * params.dt
-        throttle = jnp.clip(params.trim_throttle + params.airspeed_kp * speed_error
-                            + params.airspeed_ki * airspeed_integral, 0.0, 1.0)
+        throttle, airspeed_integral = airspeed_throttle(params, state.sim.air.airspeed,
+                                                        state.airspeed_integral)
         if normals is None:
             normals = (jax.random.normal(key, (4,), action.dtype) if params.turbulence
                        else jnp.zeros((4,), action.dtype))
