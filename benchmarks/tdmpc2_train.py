@@ -1,11 +1,12 @@
-"""Train TD-MPC2 seeds vmapped (one program, `train_seeds`), time it, and fly the planner.
+"""Train TD-MPC2 seeds vmapped (`common.run_training`), time it, and fly the planner.
 
 ``python -m benchmarks.tdmpc2_train [--preset small] [--variant base] [--seeds 2] [--steps N]
-[--refs easy,medium,hard] [--untrained] [--out FILE.json]``. Prints the chunks' progress, then
-the no-wind avg RMSE of each reference set per seed and the nominal figure (mean of easy and
-medium), with the time each part took, the machine and its load average; ``--out`` writes the
-same as JSON. ``--untrained`` also flies the planner with the initial weights, the baseline a
-short budget has to beat.
+[--seed-steps N] [--steps-per-iteration N] [--chunk ITERATIONS] [--refs easy,medium,hard]
+[--untrained] [--out FILE.json]``. Prints the host loop's progress, then the no-wind avg RMSE of
+each reference set per seed and the nominal figure (mean of easy and medium), with the time each
+part took, the machine and its load average; ``--out`` writes the same as JSON, with the
+per-iteration metrics of every seed. ``--untrained`` also flies the planner with the initial
+weights, the baseline a short budget has to beat.
 """
 
 from __future__ import annotations
@@ -20,7 +21,10 @@ import numpy as np
 
 from benchmarks.tdmpc2_latency import machine
 from x8jax import evaluate_policy, make_params
-from x8jax.agents import tdmpc2
+from x8jax.agents import registry, tdmpc2
+from x8jax.agents.common import run_training
+
+ALGORITHM = registry.get("tdmpc2")
 
 
 def fly(config, params, refs, label: str) -> dict:
@@ -47,45 +51,52 @@ def fly(config, params, refs, label: str) -> dict:
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--preset", default="small", choices=sorted(tdmpc2.PRESETS))
-    parser.add_argument("--variant", default="base", choices=tdmpc2.VARIANTS)
+    parser.add_argument("--preset", default="small", choices=sorted(tdmpc2.TDMPC2Config.PRESETS))
+    parser.add_argument("--variant", default="base", choices=sorted(ALGORITHM.variants))
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--steps", type=int, help="total env steps per seed (default: preset)")
     parser.add_argument("--seed-steps", type=int, help="random steps and burst (default: preset)")
-    parser.add_argument("--chunk", type=int, default=5000, help="steps per progress line")
+    parser.add_argument("--steps-per-iteration", type=int,
+                        help="steps (or burst updates) per iteration; divides both budgets")
+    parser.add_argument("--chunk", type=int,
+                        help="iterations per host call (default: about 20 calls in all)")
     parser.add_argument("--refs", default="easy,medium,hard",
                         help="no-wind reference sets to fly after training ('' for none)")
     parser.add_argument("--untrained", action="store_true",
                         help="also fly the planner with the untrained weights")
     parser.add_argument("--out", help="write the figures to this JSON file")
     args = parser.parse_args(argv)
-    overrides = {k: v for k, v in (("total_steps", args.steps), ("seed_steps", args.seed_steps))
+    overrides = {k: v for k, v in (("total_steps", args.steps), ("seed_steps", args.seed_steps),
+                                   ("steps_per_iteration", args.steps_per_iteration))
                  if v is not None}
-    config = tdmpc2.get_config(args.preset, args.variant, **overrides)
+    config = ALGORITHM.config(args.preset, args.variant, **overrides)
     refs = [r for r in args.refs.split(",") if r]
     record = {"preset": args.preset, "variant": args.variant, "seeds": args.seeds,
-              "config": {k: getattr(config, k) for k in config.__dataclass_fields__},
+              "config": config.to_dict(),
               "machine": machine(), "cpu_count": os.cpu_count(), "jax": jax.__version__,
               "load_average_start": os.getloadavg()}
     print(f"TD-MPC2 {args.preset}/{args.variant}: {config.total_steps:,} steps x {args.seeds} "
           f"seeds vmapped; machine: {record['machine']}; load average "
           f"{record['load_average_start'][0]:.1f}", flush=True)
     keys = jax.random.split(jax.random.PRNGKey(0), args.seeds)
-    train_params = tdmpc2.train_params_for(args.variant, make_params("nominal"))
+    trainer = ALGORITHM.make_trainer(config, ALGORITHM.train_params(args.variant,
+                                                                    make_params("nominal")))
     if args.untrained:
-        untrained = tdmpc2.compiled_phases(config).init(keys, train_params).params
+        untrained = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(
+            keys, trainer.default_hyper)[0].params
         record["untrained"] = fly(config, untrained, refs, "untrained")
 
-    start = time.time()
-    state, history = tdmpc2.train_seeds(config, train_params, keys, chunk_steps=args.chunk)
-    record["train_seconds"] = time.time() - start
-    record["history"] = history
+    result, timing = run_training(trainer, keys, label="tdmpc2", chunk=args.chunk)
+    record["timing"] = timing
+    record["train_seconds"] = timing["train_seconds"]
+    record["metrics"] = {name: np.asarray(values).tolist()  # (seeds, iterations)
+                         for name, values in jax.device_get(result["metrics"]).items()}
     steps = args.seeds * config.total_steps
     print(f"trained {config.total_steps:,} steps x {args.seeds} seeds in "
           f"{record['train_seconds']:.0f} s ({steps / record['train_seconds']:.1f} env-steps/s "
           f"aggregate, compile included)", flush=True)
     start = time.time()
-    record["trained"] = fly(config, state.params, refs, "trained")
+    record["trained"] = fly(config, result["policy_params"], refs, "trained")
     record["eval_seconds"] = time.time() - start
     record["load_average_end"] = os.getloadavg()
     print(f"evaluation {record['eval_seconds']:.0f} s; load average at the end "

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 
 from benchmarks.env_throughput import machine
 from x8jax import make_params
-from x8jax.agents import ppo, sac
+from x8jax.agents import registry
 from x8jax.agents.common import run_training
 
 FULL_STEPS = 750_000
@@ -28,23 +28,23 @@ FULL_STEPS = 750_000
 
 def ppo_config(updates: int):
     """The paper's PPO with ``updates`` iterations (6 envs x 2048 steps each)."""
-    base = ppo.PPOConfig.preset("paper")
-    return ppo.PPOConfig.preset("paper", total_timesteps=updates * base.batch_size,
-                                eval_every=updates)
+    ppo = registry.get("ppo")
+    return ppo.config("paper", total_timesteps=updates * ppo.config("paper").batch_size,
+                      eval_every=updates)
 
 
 def sac_config(steps: int):
     """The paper's SAC with a short budget whose timed blocks all include updates."""
     block = max(steps // 8, 1)
-    return sac.SACConfig.preset("paper", total_timesteps=steps, learning_starts=block,
-                                buffer_size=steps, steps_per_iteration=block,
-                                eval_every=steps)
+    return registry.get("sac").config("paper", total_timesteps=steps, learning_starts=block,
+                                      buffer_size=steps, steps_per_iteration=block,
+                                      eval_every=steps)
 
 
 def measure(algo: str, seeds: int, args) -> dict:
-    module, config = {"ppo": (ppo, ppo_config(args.ppo_updates)),
-                      "sac": (sac, sac_config(args.sac_steps))}[algo]
-    trainer = module.make_trainer(config, make_params("nominal"))
+    config = {"ppo": ppo_config, "sac": sac_config}[algo](
+        args.ppo_updates if algo == "ppo" else args.sac_steps)
+    trainer = registry.get(algo).make_trainer(config, make_params("nominal"))
     keys = jnp.stack([jax.random.PRNGKey(s) for s in range(seeds)])
     _, timing = run_training(trainer, keys, progress=None, chunk=1)
     rate = timing["env_steps_per_s"]

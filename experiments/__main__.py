@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from experiments.controllers import CONTROLLERS
+from experiments.controllers import controller_names
 from experiments.presets import PRESETS
 from experiments.sweeps import SWEEPS, expand
 
@@ -25,7 +25,9 @@ def main(argv=None) -> int:
     run.add_argument("--preset", default="quick", help=f"one of {', '.join(PRESETS)}")
     run.add_argument("--seeds", type=int, default=None,
                      help="seeds trained together per run (default: the preset's)")
-    run.add_argument("--algos", default=None, help=f"comma list of {', '.join(CONTROLLERS)}")
+    run.add_argument("--key-sets", type=int, default=None,
+                     help="evaluation key sets per wind setting (default: the preset's)")
+    run.add_argument("--algos", default=None, help=f"comma list of {', '.join(controller_names())}")
     run.add_argument("--variants", default=None, help="comma list, e.g. base,caps,avp")
     run.add_argument("--dry-run", action="store_true", help="list the runs and stop")
     lst = sub.add_parser("list", help="list sweeps, presets, the runs they expand to and "
@@ -73,7 +75,7 @@ def main(argv=None) -> int:
             return 0
         from experiments.runner import run_sweep  # imports JAX work only when running
         run_sweep(args.sweep, args.out or f"results/{args.sweep}", args.preset, args.seeds, algos,
-                  variants)
+                  variants, key_sets=args.key_sets)
         return 0
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
@@ -85,7 +87,7 @@ def list_sweeps(names, presets) -> None:
     import jax
     from experiments.controllers import get_controller
     from experiments.costs import CPU, estimate, format_seconds
-    from experiments.presets import seeds_for
+    from experiments.presets import key_sets_for, seeds_for
     from x8jax import make_params
 
     for preset in presets:
@@ -103,9 +105,10 @@ def list_sweeps(names, presets) -> None:
             cells = []
             for preset in presets:
                 n_seeds = seeds_for(preset, controller)
+                n_evals = sum(key_sets_for(preset, controller, e.scenario)
+                              for e in r.evaluations)
                 seconds, text = estimate(platform, controller, r.variant, preset,
-                                         make_params(r.train_scenario), n_seeds,
-                                         len(r.evaluations))
+                                         make_params(r.train_scenario), n_seeds, n_evals)
                 totals[preset] = None if seconds is None or totals[preset] is None else (
                     totals[preset] + seconds)
                 cells.append(f"{preset} {text}")

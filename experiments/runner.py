@@ -21,18 +21,43 @@ import numpy as np
 
 from experiments.controllers import get_controller, obtain
 from experiments.paper_values import paper_value
-from experiments.presets import seeds_for
+from experiments.presets import key_sets_for, seeds_for
 from experiments.sweeps import expand
 from experiments import figures
 from experiments.tables import CSV_KEYS, write_csv, write_markdown, write_report
 from x8jax import evaluate_policy, make_params, rollout_targets, targets_rad
+from x8jax.evaluate import seed_statistics
 
 RECORD_KEY = ("controller", "variant", "train_scenario", "preset", "config_id", "scenario",
-              "level", "refs", "n_seeds_requested")
+              "level", "refs", "n_seeds_requested", "n_key_sets")
 
 
 def record_key(record: dict) -> tuple:
     return tuple(record.get(k) for k in RECORD_KEY)
+
+
+def combine_key_sets(metrics: list) -> dict:
+    """One setting's metrics from its key sets' `evaluate_policy` results: per seed the mean
+    over key sets, then mean and SEM over seeds; the RMSE's spread over key sets (standard
+    deviation, None for one key set) and its value per key set."""
+    per_key = [m["rmse"] for m in metrics]
+    out = seed_statistics({name: np.mean([m[f"{name}_per_seed"] for m in metrics], axis=0)
+                           for name in ("rmse", "fluct")})
+    out.update(roll_rmse=float(np.mean([m["roll_rmse"] for m in metrics])),
+               pitch_rmse=float(np.mean([m["pitch_rmse"] for m in metrics])),
+               n_out_of_bounds=int(sum(m["n_out_of_bounds"] for m in metrics)),
+               n_key_sets=len(metrics), rmse_per_key=per_key,
+               rmse_spread=float(np.std(per_key, ddof=1)) if len(per_key) > 1 else None)
+    return out
+
+
+def evaluate_key_sets(policy, params_batch, scenario: str, level: str, refs: str,
+                      key_sets: int, eval_key: int = 0) -> dict:
+    """`combine_key_sets` of the setting flown with keys ``eval_key``, ``eval_key + 1``, ..."""
+    env_params = make_params(scenario, level)
+    return combine_key_sets([evaluate_policy(policy, params_batch, env_params, refs,
+                                             key=jax.random.PRNGKey(eval_key + k))
+                             for k in range(key_sets)])
 
 
 def load_records(path: str) -> list:
@@ -151,10 +176,13 @@ def run_directory(out_dir: str, run, preset: str, n_seeds: int, config_id: str) 
 
 
 def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None = None,
-              algos=None, variants=None, eval_key: int = 0) -> list:
-    """Run (or resume) ``sweep``; ``seeds`` None trains each controller on its preset count."""
+              algos=None, variants=None, eval_key: int = 0, key_sets: int | None = None) -> list:
+    """Run (or resume) ``sweep``; ``seeds`` None trains each controller on its preset count,
+    ``key_sets`` None flies each wind setting with the preset's number of evaluation key sets."""
     if seeds is not None and seeds < 1:
         raise ValueError(f"--seeds must be at least 1, got {seeds}")
+    if key_sets is not None and key_sets < 1:
+        raise ValueError(f"--key-sets must be at least 1, got {key_sets}")
     runs = expand(sweep, algos, variants)
     records = load_records(os.path.join(out_dir, "summary.json"))
     done = {record_key(r) for r in records}
@@ -171,8 +199,10 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
         base = {"controller": run.controller, "variant": run.variant,
                 "train_scenario": run.train_scenario, "preset": preset,
                 "config_id": config_id, "n_seeds_requested": n_seeds}
+        n_keys = {e: key_sets_for(preset, controller, e.scenario, key_sets)
+                  for e in run.evaluations}
         todo = [e for e in run.evaluations
-                if record_key({**base, **vars(e)}) not in done]
+                if record_key({**base, **vars(e), "n_key_sets": n_keys[e]}) not in done]
         if not todo:
             finished += len(run.evaluations)
             log(f"  {run.controller}/{run.variant}: all {len(run.evaluations)} done, skipped")
@@ -183,8 +213,8 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
                                                           config_id), log)
         for e in todo:
             t0 = time.time()
-            metrics = evaluate_policy(policy, params_batch, make_params(e.scenario, e.level),
-                                      e.refs, key=jax.random.PRNGKey(eval_key))
+            metrics = evaluate_key_sets(policy, params_batch, e.scenario, e.level, e.refs,
+                                        n_keys[e], eval_key)
             record = {**base, **vars(e), **metrics,
                       **paper_value(run.controller, run.variant, e.scenario, e.level, e.refs),
                       **extras}
@@ -192,9 +222,11 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
             save_records(out_dir, records)
             finished += 1
             elapsed = time.time() - t0
-            steps = metrics["n_seeds"] * 25 * 2000
+            steps = metrics["n_seeds"] * n_keys[e] * 25 * 2000
+            spread = ("" if metrics["rmse_spread"] is None else
+                      f" (± {metrics['rmse_spread']:.4f} over {n_keys[e]} key sets)")
             log(f"  [{finished}/{n_evals}] {run.controller}/{run.variant} {e.scenario} {e.level} "
-                f"{e.refs}: rmse {metrics['rmse']:.4f} fluct {metrics['fluct']:.5f} "
+                f"{e.refs}: rmse {metrics['rmse']:.4f}{spread} fluct {metrics['fluct']:.5f} "
                 f"oob {metrics['n_out_of_bounds']}  ({elapsed:.1f} s, {steps / elapsed:,.0f} "
                 f"steps/s, {time.time() - start:.0f} s elapsed)")
         save_trajectories(out_dir, run, policy, params_batch, eval_key)

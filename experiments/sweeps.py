@@ -6,20 +6,24 @@ one program, then evaluated on a list of (scenario, level, refs) settings.
 * ``pid``: the PID everywhere the paper evaluated it.
 * ``nominal`` (Table 5): each controller trained and flown without wind (``--variants`` adds
   variants beyond ``base``).
-* ``smoothing`` (Table 6): base, CAPS and AVP for PPO and SAC; base and AVP for TD-MPC2.
-* ``turbulence`` (Figure 4) / ``gusts`` (Figure 5): PPO and SAC with CAPS, TD-MPC2 with AVP trained
-  on the wind mix, and the PID, flown on easy and medium at every level.
+* ``smoothing`` (Table 6): each algorithm's table variants (base, CAPS and AVP for PPO and SAC;
+  base and AVP for TD-MPC2).
+* ``turbulence`` (Figure 4) / ``gusts`` (Figure 5): each algorithm's wind variant (PPO and SAC
+  with CAPS, TD-MPC2 with AVP) trained on the wind mix, and the PID, flown on easy and medium at
+  every level.
 * ``paper``: all of the above, each distinct run trained once.
+
+The controllers are the PID and every algorithm of `x8jax.agents.registry`, each with the
+variants it declares.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
-from experiments.controllers import CONTROLLERS, get_controller
+from experiments.controllers import controller_names, get_controller
 
 WIND_LEVELS = ("off", "light", "moderate", "severe")
-ALL_CONTROLLERS = ("pid", "ppo", "sac", "tdmpc2")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,9 +44,10 @@ class Run:
 NO_WIND_EVALS = tuple(Evaluation("nominal", "off", refs) for refs in ("easy", "medium", "hard"))
 WIND_EVALS = {scenario: tuple(Evaluation(scenario, level, refs) for refs in ("easy", "medium")
                               for level in WIND_LEVELS) for scenario in ("turbulence", "gusts")}
-WIND_VARIANTS = {"pid": "base", "ppo": "caps", "sac": "caps", "tdmpc2": "avp"}
-SMOOTHING_VARIANTS = {"pid": ("base",), "ppo": ("base", "caps", "avp"),
-                      "sac": ("base", "caps", "avp"), "tdmpc2": ("base", "avp")}
+
+
+def controllers():
+    return [get_controller(name) for name in controller_names()]
 
 
 def pid_runs(variants):
@@ -53,23 +58,23 @@ def pid_runs(variants):
 
 def nominal_runs(variants):
     runs = []
-    for name in ALL_CONTROLLERS:
-        chosen = [v for v in SMOOTHING_VARIANTS[name] if v in (variants or ("base",))]
-        runs += [Run(name, v, "nominal", NO_WIND_EVALS) for v in chosen or ["base"]]
+    for c in controllers():
+        chosen = [v for v in c.table_variants if v in (variants or ("base",))]
+        runs += [Run(c.name, v, "nominal", NO_WIND_EVALS) for v in chosen or ["base"]]
     return runs
 
 
 def smoothing_runs(variants):
     del variants
-    return [Run(name, v, "nominal", NO_WIND_EVALS)
-            for name in ALL_CONTROLLERS for v in SMOOTHING_VARIANTS[name]]
+    return [Run(c.name, v, "nominal", NO_WIND_EVALS) for c in controllers()
+            for v in c.table_variants]
 
 
 def wind_runs(scenario):
     def runs(variants):
         del variants
-        return [Run(name, WIND_VARIANTS[name], "nominal" if name == "pid" else f"{scenario}_mix",
-                    WIND_EVALS[scenario]) for name in ALL_CONTROLLERS]
+        return [Run(c.name, c.wind_variant, f"{scenario}_mix" if c.trained else "nominal",
+                    WIND_EVALS[scenario]) for c in controllers()]
     return runs
 
 
@@ -95,15 +100,14 @@ def expand(sweep: str, algos=None, variants=None) -> list:
         raise ValueError(f"unknown sweep {sweep!r}; choose one of {sorted(SWEEPS)}")
     for name in algos or ():
         get_controller(name)  # unknown names are errors that list what exists
-    known_variants = sorted({v for vs in SMOOTHING_VARIANTS.values() for v in vs})
+    known_variants = sorted({"base"} | {v for c in controllers() if c.trained
+                                        for v in c.algorithm.variants})
     for v in variants or ():
         if v not in known_variants:
             raise ValueError(f"unknown variant {v!r}; choose from {known_variants}")
     runs = [r for r in SWEEPS[sweep](variants)
             if (algos is None or r.controller in algos)
             and (variants is None or r.variant in variants or sweep == "pid")]
-    if algos is None:  # by default, the controllers this installation provides
-        runs = [r for r in runs if r.controller in CONTROLLERS]
     if not runs:
         raise ValueError(f"sweep {sweep!r} has no run for algos={algos} variants={variants}")
     return runs

@@ -2,6 +2,7 @@
 one program (seeds and hyperparameters vmapped), the same key giving the same bits, deterministic
 bounded actions, and a saved policy evaluating exactly as before."""
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -61,9 +62,7 @@ def check_frozen_learning_rate(result, moved_by: float):
 
 
 def check_same_key_same_result(train_all, keys, hypers, result):
-    again = jax.device_get(train_all(keys, hypers))
-    for a, b in zip(jax.tree.leaves(result), jax.tree.leaves(again), strict=True):
-        np.testing.assert_array_equal(a, b)
+    chex.assert_trees_all_equal(result, jax.device_get(train_all(keys, hypers)), strict=True)
 
 
 def check_deterministic_and_bounded(policy, result):
@@ -71,8 +70,18 @@ def check_deterministic_and_bounded(policy, result):
     obs = jnp.linspace(-3.0, 3.0, 14) * 20.0
     a1, _ = policy.act(params, (), obs, jax.random.PRNGKey(0))
     a2, _ = policy.act(params, (), obs, jax.random.PRNGKey(1))
-    np.testing.assert_array_equal(a1, a2)
+    chex.assert_trees_all_equal(a1, a2)
     assert a1.shape == (2,) and np.all(np.abs(np.asarray(a1)) <= 1.0)
+
+
+def check_api_boundaries_fail_clearly(trainer, result):
+    """A batch of keys handed to one model's ``init``, or an observation of the wrong size
+    handed to the policy, fails at once with a message that says so."""
+    with pytest.raises(AssertionError, match="one PRNG key per model"):
+        trainer.init(jnp.stack([jax.random.PRNGKey(0)] * 2), trainer.default_hyper)
+    params = jax.tree.map(lambda x: x[0], result["policy_params"])
+    with pytest.raises(AssertionError, match="acts on 14-value observations"):
+        trainer.policy.act(params, (), jnp.zeros(13), None)
 
 
 def check_saved_policy_evaluates_identically(algorithm, policy, config, result, env_params,
@@ -84,9 +93,7 @@ def check_saved_policy_evaluates_identically(algorithm, policy, config, result, 
     assert saved.policy is policy
     evaluate = make_evaluate(saved.policy, 300)
     targets, key = jnp.asarray(targets_rad("easy")[:3]), jax.random.PRNGKey(0)
-    before = jax.device_get(evaluate(params, env_params, targets, key))
-    after = jax.device_get(evaluate(saved.params, env_params, targets, key))
-    for name in before:
-        np.testing.assert_array_equal(before[name], after[name])
+    chex.assert_trees_all_equal(jax.device_get(evaluate(params, env_params, targets, key)),
+                                jax.device_get(evaluate(saved.params, env_params, targets, key)))
     with pytest.raises(ValueError, match="no saved policy"):
         checkpoint.load_policy(str(path / "missing"))

@@ -80,6 +80,24 @@ def test_replay_pending_block_samples_as_if_added():
     assert int(flushed.size) == 5 and int(flushed.pointer) == 2
 
 
+def test_replay_sequences_run_oldest_first_across_the_ring_end_and_mask_after_an_end():
+    buffer = ReplayBuffer.create({"x": jnp.zeros(()), "done": jnp.asarray(False)}, capacity=8)
+    x = jnp.arange(11.0)  # the ring holds 3..10, 8..10 in slots 0..2
+    for part in (slice(0, 6), slice(6, 11)):
+        buffer = buffer.add({"x": x[part], "done": x[part] == 5})
+    window, mask = buffer.sample_sequences(jax.random.PRNGKey(0), 500, 3)
+    first = np.asarray(window["x"][0]).astype(int)
+    assert set(first.tolist()) == {3, 4, 5, 6, 7, 8}  # every window that fits, no other
+    np.testing.assert_array_equal(np.asarray(window["x"]), first[None] + np.arange(3)[:, None])
+    expected = np.ones((3, 500), bool)
+    expected[2, first == 4] = False  # 4, 5 | 6: the episode ended at 5
+    expected[1:, first == 5] = False  # 5 | 6, 7
+    np.testing.assert_array_equal(np.asarray(mask), expected)
+    with pytest.raises(ValueError, match="'done'"):
+        ReplayBuffer.create({"x": jnp.zeros(())}, 4).sample_sequences(jax.random.PRNGKey(0),
+                                                                       2, 2)
+
+
 def test_replay_rejects_empty_capacity():
     with pytest.raises(ValueError, match="capacity"):
         ReplayBuffer.create({"x": jnp.zeros(())}, capacity=0)

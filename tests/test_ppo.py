@@ -3,12 +3,13 @@ smooths, a saved policy evaluates as before, and the experiments command trains 
 
 import json
 
+import chex
 import jax
 import numpy as np
-import pytest
 
-from model_free_checks import (check_deterministic_and_bounded, check_frozen_learning_rate,
-                               check_improves, check_same_key_same_result,
+from model_free_checks import (check_api_boundaries_fail_clearly, check_deterministic_and_bounded,
+                               check_frozen_learning_rate, check_improves,
+                               check_same_key_same_result,
                                check_saved_policy_evaluates_identically, final, models,
                                module_fixtures)
 from x8jax import make_params
@@ -64,12 +65,15 @@ def test_a_seed_trained_alone_matches_it_trained_with_others(trainer, together):
                                rtol=0.2)
     rechunked, _ = run_training(trainer, KEYS[:1], jax.tree.map(lambda x: x[:1], HYPERS),
                                 progress=None, chunk=40)
-    for a, b in zip(jax.tree.leaves(alone), jax.tree.leaves(rechunked)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    chex.assert_trees_all_equal(alone, rechunked, strict=True)
 
 
 def test_policy_is_deterministic_and_clipped(together):
     check_deterministic_and_bounded(ppo.POLICY, together)
+
+
+def test_api_boundaries_fail_clearly(trainer, together):
+    check_api_boundaries_fail_clearly(trainer, together)
 
 
 def test_saved_policy_evaluates_identically(together, tmp_path):

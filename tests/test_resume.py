@@ -54,33 +54,12 @@ def test_training_resumes_from_its_last_chunk_with_the_same_bits(tmp_path):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-def test_tdmpc2_resumes_from_its_last_chunk_with_the_same_bits(tmp_path):
-    """Interrupted inside the burst of updates; resumed, every phase ends as if uninterrupted.
-    (The config is test_tdmpc2's, so the compiled phases are shared within one pytest run.)"""
-    config = tdmpc2.get_config("tiny").replace(total_steps=505, seed_steps=500, buffer_size=4000)
-    params, keys = make_params("nominal"), jax.random.split(jax.random.PRNGKey(42), 3)[:2]
-    reference, history = tdmpc2.train_seeds(config, params, keys, chunk_steps=300,
-                                            progress=None)
-    path = str(tmp_path / "training.npz")
-    with pytest.raises(Interrupted):
-        tdmpc2.train_seeds(config, params, keys, chunk_steps=300, progress=stop_after(3),
-                           checkpoint=path)
-    lines = []
-    resumed, resumed_history = tdmpc2.train_seeds(config, params, keys, chunk_steps=300,
-                                                  progress=lines.append, checkpoint=path)
-    assert "resumed" in lines[0] and "burst at 300" in lines[0]
-    for a, b in zip(jax.tree.leaves(reference), jax.tree.leaves(resumed), strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    strip = lambda h: [{k: v for k, v in x.items() if k != "seconds"} for x in h]
-    assert strip(resumed_history) == strip(history)
-
-
 def test_a_saved_tdmpc2_planner_plans_as_before(tmp_path):
     """The world model (layers in tuples) survives the policy format; the planner loaded from it
     gives the same actions and mean."""
     from x8jax.agents import checkpoint
     from x8jax.env import ACTION_SIZE, OBS_SIZE
-    config = tdmpc2.get_config("tiny")
+    config = tdmpc2.TDMPC2Config.preset("tiny")
     params = jax.vmap(lambda k: tdmpc2.init_params(config, k, OBS_SIZE, ACTION_SIZE))(
         jax.random.split(jax.random.PRNGKey(0), 2))
     checkpoint.save_policy(str(tmp_path), "tdmpc2", config, params)

@@ -4,10 +4,10 @@ smooths the policy, and a saved policy evaluates as before."""
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
-from model_free_checks import (check_deterministic_and_bounded, check_frozen_learning_rate,
-                               check_improves, check_same_key_same_result,
+from model_free_checks import (check_api_boundaries_fail_clearly, check_deterministic_and_bounded,
+                               check_frozen_learning_rate, check_improves,
+                               check_same_key_same_result,
                                check_saved_policy_evaluates_identically, final, models,
                                module_fixtures)
 from x8jax import AttitudeEnv, fixed_target, make_params, targets_rad
@@ -84,6 +84,10 @@ def test_a_seed_trained_alone_matches_it_trained_with_others(trainer, together):
 
 def test_policy_is_deterministic_and_bounded(together):
     check_deterministic_and_bounded(sac.POLICY, together)
+
+
+def test_api_boundaries_fail_clearly(trainer, together):
+    check_api_boundaries_fail_clearly(trainer, together)
 
 
 def test_saved_policy_evaluates_identically(together, tmp_path):

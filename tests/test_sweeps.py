@@ -1,6 +1,6 @@
 import pytest
 
-from experiments.controllers import CONTROLLERS
+from experiments.controllers import controller_names
 from experiments.sweeps import SWEEPS, expand, paper_runs
 
 
@@ -24,8 +24,8 @@ def test_nominal_variants_and_algos_filter():
     assert [(r.controller, r.variant) for r in only_pid] == [("pid", "base")]
 
 
-def test_default_expansion_uses_registered_controllers_only():
-    assert all(r.controller in CONTROLLERS for r in expand("paper"))
+def test_paper_sweep_flies_the_pid_and_every_registered_algorithm():
+    assert {r.controller for r in expand("paper")} == set(controller_names())
 
 
 def test_expansion_errors_name_what_exists():

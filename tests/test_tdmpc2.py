@@ -6,13 +6,15 @@ import numpy as np
 import pytest
 
 from x8jax import AttitudeEnv, make_params
-from x8jax.agents import tdmpc2
+from x8jax.agents import registry, tdmpc2
+from x8jax.agents.common import run_training
 from x8jax.agents.tdmpc2 import world_model as wm
 from x8jax.agents.tdmpc2.planner import initial_mean, plan
-from x8jax.agents.tdmpc2.train import ReplayBuffer
+from x8jax.agents.tdmpc2.train import empty_replay, sample_batch
 from x8jax.env import ACTION_SIZE, OBS_SIZE
 
-TINY = tdmpc2.get_config("tiny")
+TINY = tdmpc2.TDMPC2Config.preset("tiny")
+ALGORITHM = registry.get("tdmpc2")
 
 
 def test_simnorm_groups_are_distributions():
@@ -56,7 +58,7 @@ def test_encoder_and_dynamics_end_in_simnorm():
 
 
 def test_two_hot_round_trips_and_is_a_distribution():
-    config = tdmpc2.get_config("paper")
+    config = tdmpc2.TDMPC2Config.preset("paper")
     x = jnp.array([-150.0, -37.2, -1.0, -0.31, 0.0, 0.002, 0.7, 5.5, 900.0])
     encoded = wm.two_hot(config, x)
     np.testing.assert_allclose(encoded.sum(-1), 1.0, rtol=1e-6)
@@ -132,51 +134,80 @@ def test_planner_warm_starts_from_the_shifted_mean():
     np.testing.assert_allclose(mean, [[0.5, -0.2], [0.1, 0.3], [0.0, 0.0]], atol=0.01)
 
 
-def test_replay_buffer_masks_steps_after_an_episode_end_and_wraps():
-    buffer = ReplayBuffer.create(8, jnp.float32)
-    for i in range(11):  # wraps: holds transitions 3..10
-        obs = jnp.full((OBS_SIZE,), float(i))
-        buffer = buffer.add(obs, jnp.zeros(2), float(i), obs + 0.5, i == 5)
-    batch = buffer.sample(jax.random.PRNGKey(0), 256, 3)
+def test_replayed_batch_starts_at_o0_then_holds_the_true_next_observations():
+    config = TINY.replace(buffer_size=8, batch_size=256)
+    i = jnp.arange(11.0)  # the ring wraps: it holds transitions 3..10
+    transitions = {"obs": jnp.repeat(i[:, None], OBS_SIZE, 1), "action": jnp.zeros((11, 2)),
+                   "reward": i, "next_obs": jnp.repeat(i[:, None] + 0.5, OBS_SIZE, 1),
+                   "done": i == 5}
+    buffer = empty_replay(config, jnp.float32)
+    buffer = buffer.add(jax.tree.map(lambda x: x[:6], transitions))
+    buffer = buffer.add(jax.tree.map(lambda x: x[6:], transitions))
+    batch = sample_batch(buffer, jax.random.PRNGKey(0), config)
     first = batch.obs[0, :, 0]
-    assert float(first.min()) >= 3 and float(first.max()) <= 8  # windows inside 3..10
+    assert batch.obs.shape == (config.horizon + 1, 256, OBS_SIZE)
+    assert float(first.min()) >= 3 and float(first.max()) <= 8
     np.testing.assert_allclose(batch.reward, first[None] + jnp.arange(3)[:, None])
     np.testing.assert_allclose(batch.obs[1:, :, 0], batch.reward + 0.5)
-    # A window that starts at 4 crosses the end of episode at 5: its step 2 is masked.
-    starts_at_4 = first == 4
+    starts_at_4 = first == 4  # crosses the episode end at 5: its step 2 is masked
     assert bool(starts_at_4.any())
     np.testing.assert_array_equal(batch.mask[:, starts_at_4].T,
                                   np.tile([1.0, 1.0, 0.0], (int(starts_at_4.sum()), 1)))
 
 
+def test_presets_round_trip_and_the_registry_applies_variants():
+    assert tdmpc2.TDMPC2Config.preset("paper") == tdmpc2.TDMPC2Config()
+    quick = tdmpc2.TDMPC2Config.preset("quick", caps_coef=0.05)
+    assert tdmpc2.TDMPC2Config.from_dict(quick.to_dict()) == quick
+    assert ALGORITHM.config("quick", "caps") == quick
+    assert ALGORITHM.config("tiny", total_steps=600) == TINY.replace(total_steps=600)
+    for name in tdmpc2.TDMPC2Config.PRESETS:
+        config = tdmpc2.TDMPC2Config.preset(name)
+        assert config.env_steps_after(config.num_iterations) == config.total_steps
+
+
 def test_bad_settings_are_rejected_with_the_allowed_values():
     with pytest.raises(ValueError, match="preset 'huge'"):
-        tdmpc2.get_config("huge")
+        ALGORITHM.config("huge")
     with pytest.raises(ValueError, match="variant 'fancy'"):
-        tdmpc2.get_config("tiny", "fancy")
-    with pytest.raises(ValueError, match="unknown TD-MPC2 settings"):
-        tdmpc2.get_config("tiny", latent=3)
+        ALGORITHM.config("tiny", "fancy")
+    with pytest.raises(ValueError, match="unknown TDMPC2Config settings \\['latent'\\]"):
+        ALGORITHM.config("tiny", latent=3)
     with pytest.raises(ValueError, match="num_elites"):
-        tdmpc2.get_config("tiny", num_elites=1000)
+        ALGORITHM.config("tiny", num_elites=1000)
+    with pytest.raises(ValueError, match="steps_per_iteration = 300 must divide seed_steps = "
+                                         "500 and total_steps = 2000"):
+        tdmpc2.TDMPC2Config.preset("tiny", steps_per_iteration=300)
 
 
 def test_variants_change_what_they_should():
     params = make_params("nominal")
-    assert tdmpc2.get_config("tiny", "caps").caps_coef == 0.05
-    np.testing.assert_allclose(tdmpc2.train_params_for("avp", params).reward_clips,
+    assert ALGORITHM.config("tiny", "caps").caps_coef == 0.05
+    np.testing.assert_allclose(ALGORITHM.train_params("avp", params).reward_clips,
                                [0.25, 0.25, 0.5])
-    assert tdmpc2.train_params_for("caps", params) is params
+    assert ALGORITHM.train_params("caps", params) is params
 
 
 # ---------------------------------------------------------------- training (one shared budget)
 
-# Seed steps, the burst and a few planned steps.
+# Seed steps, the burst and a few planned steps, in iterations of 5: 100 + 100 + 1.
 TRAIN_CONFIG = TINY.replace(total_steps=505, seed_steps=500, buffer_size=4000)
+BURST = range(100, 200)
+
+
+class Interrupted(Exception):
+    pass
 
 
 @pytest.fixture(scope="module")
 def env_params():
-    return make_params("nominal")
+    return make_params("nominal", max_steps=200)  # episodes end inside the budget
+
+
+@pytest.fixture(scope="module")
+def trainer(env_params):
+    """One trainer for every training test, so its programs compile once."""
+    return tdmpc2.make_trainer(TRAIN_CONFIG, env_params)
 
 
 @pytest.fixture(scope="module")
@@ -185,70 +216,100 @@ def keys():
 
 
 @pytest.fixture(scope="module")
-def seeds_trained_together(env_params, keys):
-    """Two seeds vmapped, run by the host loop in uneven chunks (300, then the rest)."""
-    state, history = tdmpc2.train_seeds(TRAIN_CONFIG, env_params, keys[:2], chunk_steps=300,
-                                        progress=None)
-    return state, history
+def seeds_trained_together(trainer, keys):
+    """Two seeds vmapped, run by the host loop in chunks of 60 iterations (the last shorter)."""
+    lines = []
+    result, timing = run_training(trainer, keys[:2], progress=lines.append, print_every_s=0.0,
+                                  chunk=60)
+    return result, timing, lines
 
 
-def assert_trees_close(a, b, **tolerance):
+def assert_trees_equal(a, b):
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), **tolerance)
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
-def test_host_loop_reports_every_chunk(seeds_trained_together):
-    state, history = seeds_trained_together
-    assert [h["phase"] for h in history] == ["seed", "seed", "burst", "burst", "online"]
-    assert [h["steps"] for h in history] == [300, 500, 300, 500, 505]
-    assert int(state.buffer.count[0]) == TRAIN_CONFIG.total_steps
-    assert all(np.isfinite(h["model_loss"]) for h in history if "model_loss" in h)
+def test_iterations_follow_the_schedule_with_one_metric_structure(trainer,
+                                                                  seeds_trained_together):
+    result, timing, lines = seeds_trained_together
+    assert trainer.num_iterations == 201 and trainer.total_env_steps == 505
+    assert [trainer.env_steps_after(i) for i in (0, 100, 150, 200, 201)] == [0, 500, 500, 500,
+                                                                            505]
+    assert timing["env_steps_per_model"] == 505
+    metrics = jax.device_get(result["metrics"])
+    losses = np.asarray(metrics["model_loss"])
+    flight = np.asarray(metrics["mean_reward"])
+    assert losses.shape == flight.shape == (2, 201)
+    assert np.all(np.isnan(losses[:, :100])) and np.all(np.isfinite(losses[:, 100:]))
+    assert np.all(np.isnan(flight[:, BURST])) and np.all(np.isfinite(flight[:, :100]))
+    assert np.all(np.isfinite(flight[:, 200]))
+    # The random flights' 200-step episodes end in iterations 39 and 79, and only there.
+    returns = np.asarray(metrics["episode_return"])
+    assert np.array_equal(np.nonzero(np.isfinite(returns[0]))[0], [39, 79])
+    np.testing.assert_array_equal(np.asarray(metrics["episode_length"])[:, [39, 79]], 200)
+    assert np.all(returns[:, [39, 79]] < 0)
+    # Progress lines run through the burst: it steps no environment.
+    assert [line.split(",")[0] for line in lines] == [
+        f"train: iteration {i}/201" for i in (60, 120, 180, 201)]
+    assert "updates only" in lines[2] and "iterations/s" in lines[2]
+    assert "env-steps/s" in lines[1] and "env-steps/s" in lines[3]
 
 
-def test_chunks_do_not_change_the_result(seeds_trained_together, env_params):
-    online = tdmpc2.compiled_phases(TRAIN_CONFIG).online
-    state = seeds_trained_together[0]
-    in_one, _ = online(jax.tree.map(jnp.copy, state), env_params, 12)
-    in_two, _ = online(jax.tree.map(jnp.copy, state), env_params, 5)
-    in_two, _ = online(in_two, env_params, 7)
-    assert_trees_close(in_one, in_two, rtol=0, atol=0)
+def test_same_key_and_other_chunks_give_the_same_bits(trainer, seeds_trained_together, keys):
+    again, _ = run_training(trainer, keys[:2], progress=None, chunk=37)
+    assert_trees_equal(seeds_trained_together[0], again)
+    flights = np.asarray(again["metrics"]["mean_reward"])[:, :100]
+    assert not np.allclose(flights[0], flights[1])  # the two keys fly differently
 
 
-def test_same_key_gives_the_same_result(seeds_trained_together, env_params, keys):
-    first = seeds_trained_together[0]
-    again, _ = tdmpc2.train_seeds(TRAIN_CONFIG, env_params, keys[:2], progress=None)
-    assert_trees_close(first, again, rtol=0, atol=0)
-    assert not np.allclose(first.buffer.obs[0], first.buffer.obs[1])
+def test_an_interruption_mid_burst_resumes_with_the_same_bits(trainer, seeds_trained_together,
+                                                              keys, tmp_path):
+    path = str(tmp_path / "training.npz")
+
+    def stop_at_second_line(line):
+        if "iteration 120/" in line:  # saved after iteration 120, inside the burst
+            raise Interrupted(line)
+
+    with pytest.raises(Interrupted):
+        run_training(trainer, keys[:2], progress=stop_at_second_line, print_every_s=0.0,
+                     chunk=60, checkpoint=path)
+    lines = []
+    resumed, timing = run_training(trainer, keys[:2], progress=lines.append, chunk=50,
+                                   checkpoint=path)
+    assert timing["resumed_from"] == 120 and "resumed from" in lines[0]
+    assert "iteration 120/201" in lines[0]
+    assert_trees_equal(seeds_trained_together[0], resumed)
 
 
-def test_a_seed_does_not_depend_on_the_seeds_beside_it(seeds_trained_together, env_params,
-                                                       keys):
+def test_a_seed_does_not_depend_on_the_seeds_beside_it(trainer, seeds_trained_together, keys):
     """Seed 0 trained beside seed 1 or beside seed 2 (the same compiled program) ends equal."""
     together = seeds_trained_together[0]
-    other_partner, _ = tdmpc2.train_seeds(TRAIN_CONFIG, env_params, keys[::2], progress=None)
+    other_partner, _ = run_training(trainer, keys[::2], progress=None, chunk=60)
     first = lambda tree: jax.tree.map(lambda x: x[0], tree)
-    assert_trees_close(first(together), first(other_partner), rtol=0, atol=0)
-    assert not np.allclose(together.buffer.obs[1], other_partner.buffer.obs[1])
+    assert_trees_equal(first(together), first(other_partner))
+    second = lambda tree: np.asarray(tree["metrics"]["mean_reward"][1])
+    assert not np.allclose(second(together), second(other_partner), equal_nan=True)
 
 
-def test_a_seed_trained_alone_matches_it_trained_with_others(seeds_trained_together,
-                                                             env_params, keys):
+def test_a_seed_trained_alone_matches_it_trained_with_others(trainer, seeds_trained_together,
+                                                             keys):
     """One seed in a program of its own (another compilation, so float rounding differs)
     against the same seed vmapped beside another: its random flight agrees to rounding and its
     model after the burst of updates and the planned steps stays close."""
-    alone, _ = tdmpc2.train_seeds(TRAIN_CONFIG, env_params, keys[:1], chunk_steps=300,
-                                  progress=None)
+    alone, _ = run_training(trainer, keys[:1], progress=None, chunk=60)
     together = jax.tree.map(lambda x: x[:1], seeds_trained_together[0])
-    seed_steps = TRAIN_CONFIG.seed_steps
-    np.testing.assert_allclose(alone.buffer.obs[:, :seed_steps],
-                               together.buffer.obs[:, :seed_steps], rtol=1e-4, atol=1e-4)
-    np.testing.assert_array_equal(alone.buffer.action[:, :seed_steps],
-                                  together.buffer.action[:, :seed_steps])
-    assert_trees_close(alone.params, together.params, rtol=0.05, atol=2e-3)
+    for name in ("mean_reward", "episode_return"):
+        np.testing.assert_allclose(alone["metrics"][name][:, :100],
+                                   together["metrics"][name][:, :100], rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(alone["metrics"]["model_loss"][:, 100:],
+                               together["metrics"]["model_loss"][:, 100:], rtol=0.05)
+    for a, b in zip(jax.tree.leaves(alone["policy_params"]),
+                    jax.tree.leaves(together["policy_params"]), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0.05, atol=2e-3)
 
 
-def test_training_teaches_the_reward_head_the_task_reward(seeds_trained_together, env_params,
-                                                         keys):
+def test_training_teaches_the_reward_head_the_task_reward(trainer, seeds_trained_together,
+                                                         env_params, keys):
     """On fresh random-action transitions, the trained reward head's error falls far below the
     untrained one's (zero output layer: it predicts 0).
 
@@ -256,7 +317,7 @@ def test_training_teaches_the_reward_head_the_task_reward(seeds_trained_together
     reward r_t does not depend on a_t at all (the action acts from the next frame), so the
     planner's choices hinge on small learned differences that need far more data (see
     docs/tdmpc2.md)."""
-    state = seeds_trained_together[0]
+    trained = seeds_trained_together[0]["policy_params"]
     env = AttitudeEnv()
 
     def transitions(key):
@@ -277,9 +338,10 @@ def test_training_teaches_the_reward_head_the_task_reward(seeds_trained_together
         predicted = wm.two_hot_inv(TRAIN_CONFIG, wm.reward_logits(params, z, action))
         return float(jnp.mean(jnp.abs(predicted - reward)))
 
-    untrained = tdmpc2.compiled_phases(TRAIN_CONFIG).init(keys[:2], env_params).params
+    untrained = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(
+        keys[:2], trainer.default_hyper)[0].params
     for i in range(2):
         before = reward_error(jax.tree.map(lambda x: x[i], untrained))
-        after = reward_error(jax.tree.map(lambda x: x[i], state.params))
+        after = reward_error(jax.tree.map(lambda x: x[i], trained))
         np.testing.assert_allclose(before, float(jnp.mean(jnp.abs(reward))), rtol=1e-5)
         assert after < 0.5 * before, (before, after)

@@ -12,9 +12,10 @@ Scenarios (``level`` is one of off, light, moderate, severe):
 * ``gusts_mix`` -- training mix: gust peak U(0, 23) m/s per reset, nominal targets.
 
 Directions are drawn per episode with the cube rule unless given, one for the constant wind and
-one for each gust. Turbulence filters start each episode in their stationary state, as the
-paper's JSBSim 1.1.13 did (it never reset them); ``turbulence_start="zero"`` starts them at zero,
-as JSBSim >= 1.2 does. Any EnvParams or WindDistribution field can be overridden by keyword, e.g.
+one for each gust. Turbulence filters start each episode in their stationary state and scale with the previous
+frame's true airspeed, as the paper's JSBSim 1.1.13 did (it never reset them);
+``turbulence_start="zero"`` and ``turbulence_airspeed="relative"`` give JSBSim >= 1.2's
+behaviour. Any EnvParams or WindDistribution field can be overridden by keyword, e.g.
 ``make_params("gusts", "severe", gust_direction=(0, 1, 0), gust_steps=(300, 1200))``.
 """
 
@@ -22,16 +23,14 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from x8jax.dynamics import INTEGRATORS
-from x8jax.env import TURBULENCE_STARTS, EnvParams, WindDistribution
+from x8jax.env import TURBULENCE_STARTS, EnvParams, WindDistribution, check_switches
 from x8jax.params import DEG, x8_params
 from x8jax.wind import LEVEL_WIND_SPEED, LEVELS, level_index
 
 SCENARIOS = ("nominal", "wind", "turbulence", "gusts", "turbulence_mix", "gusts_mix")
 MIX_SCENARIOS = ("turbulence_mix", "gusts_mix")
 REWARDS = ("base", "avp")
-AVP_CLIPS = (0.25, 0.25, 0.5)  # the paper's AVP clips for TD-MPC and SAC
-AVP_CLIPS_PPO = (0.45, 0.45, 0.1)  # and for PPO
+AVP_CLIPS = (0.25, 0.25, 0.5)  # reward="avp"'s default clips; each agent declares its own
 BASE_CLIPS = (0.5, 0.5, 0.0)
 TRAINING_TARGET_RANGE = (60.0, 30.0)  # deg, phi and theta, no-wind training
 NOMINAL_TARGET_RANGE = (45.0, 25.0)  # deg, the mixes
@@ -73,8 +72,6 @@ def make_params(scenario: str = "nominal", level: str = "off", *, variant: str =
         raise ValueError(f"scenario {scenario!r} draws its level per reset; leave level at 'off'")
     if reward not in REWARDS:
         raise ValueError(f"unknown reward {reward!r}; choose one of {REWARDS}")
-    if integrator not in INTEGRATORS:
-        raise ValueError(f"unknown integrator {integrator!r}; choose one of {INTEGRATORS}")
     if reward_clips is None:
         reward_clips = BASE_CLIPS if reward == "base" else AVP_CLIPS
     reward_clips = jnp.asarray(reward_clips, dtype=jnp.zeros(()).dtype)
@@ -102,8 +99,9 @@ def make_params(scenario: str = "nominal", level: str = "off", *, variant: str =
     has_gusts = bool(jnp.any(wind.gust_peak > 0))
     params = EnvParams(x8=x8_params(variant, rate_limit), wind=wind, target_low=-limits,
                        target_high=limits, reward_clips=reward_clips, integrator=integrator,
-                       turbulence=has_turbulence, gusts=has_gusts)
-    return params.replace(**overrides)
+                       turbulence=has_turbulence, gusts=has_gusts).replace(**overrides)
+    check_switches(params)
+    return params
 
 
 def fixed_target(params: EnvParams, target) -> EnvParams:

@@ -2,8 +2,8 @@
 
 Format: a directory holding
 
-* ``policy.json`` -- ``{"format": "x8jax-policy", "version": 1, "algorithm": "ppo" | "sac" |
-  "tdmpc2", "config": <the config as a dict>, "metadata": {...}}``;
+* ``policy.json`` -- ``{"format": "x8jax-policy", "version": 1, "algorithm": <a name in
+  `x8jax.agents.registry`>, "config": <the config as a dict>, "metadata": {...}}``;
 * ``params.msgpack`` -- the policy parameters of every trained model (leading model axis), a
   nested dict of arrays written by `flax.serialization.msgpack_serialize`.
 
@@ -22,21 +22,10 @@ import jax
 import jax.numpy as jnp
 from flax import serialization
 
-from x8jax.agents import ppo, sac, tdmpc2
+from x8jax.agents import registry
 from x8jax.policies import Policy
 
 FORMAT, VERSION = "x8jax-policy", 1
-# algorithm -> (config type, config -> the Policy its parameters fly)
-ALGORITHMS = {"ppo": (ppo.PPOConfig, lambda config: ppo.POLICY),
-              "sac": (sac.SACConfig, lambda config: sac.POLICY),
-              "tdmpc2": (tdmpc2.TDMPC2Config, tdmpc2.planner_policy)}
-
-
-def policy_for(algorithm: str, config) -> Policy:
-    """The `Policy` that flies the parameters ``algorithm`` trains under ``config``."""
-    if algorithm not in ALGORITHMS:
-        raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {sorted(ALGORITHMS)}")
-    return ALGORITHMS[algorithm][1](config)
 
 
 def config_to_dict(config) -> dict:
@@ -62,8 +51,7 @@ class SavedPolicy(NamedTuple):
 
 def save_policy(path: str, algorithm: str, config, params_batch, metadata: dict | None = None):
     """Write ``params_batch`` and ``config`` (and JSON-able ``metadata``) under ``path``."""
-    if algorithm not in ALGORITHMS:
-        raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {sorted(ALGORITHMS)}")
+    registry.get(algorithm)  # an unknown name is an error that lists the known ones
     os.makedirs(path, exist_ok=True)
     with open(os.path.join(path, "params.msgpack"), "wb") as f:
         f.write(serialization.msgpack_serialize(as_lists(jax.device_get(params_batch))))
@@ -93,8 +81,8 @@ def load_policy(path: str) -> SavedPolicy:
         header = json.load(f)
     if header.get("format") != FORMAT or header.get("version") != VERSION:
         raise ValueError(f"{header_path} is not an {FORMAT} v{VERSION} file")
-    config = config_from_dict(ALGORITHMS[header["algorithm"]][0], header["config"])
+    algorithm = registry.get(header["algorithm"])
+    config = config_from_dict(algorithm.config_type, header["config"])
     with open(os.path.join(path, "params.msgpack"), "rb") as f:
         params = jax.tree.map(jnp.asarray, serialization.msgpack_restore(f.read()))
-    return SavedPolicy(policy_for(header["algorithm"], config), params, config,
-                       header["metadata"])
+    return SavedPolicy(algorithm.policy(config), params, config, header["metadata"])

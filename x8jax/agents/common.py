@@ -1,8 +1,9 @@
-"""What PPO and SAC share: the trainer shape, `train` built from it, the chunked host loop with
+"""What the agents share: the trainer shape, `train` built from it, the chunked host loop with
 progress, the periodic evaluation, episode statistics and the preset machinery of the configs.
 
-A `Trainer` splits one training run into ``num_iterations`` equal iterations (a PPO update with its
-rollout; a block of SAC steps with their updates). ``train(key, hyper)`` is ``init`` followed by
+A `Trainer` splits one training run into ``num_iterations`` iterations (a PPO update with its
+rollout; a block of SAC steps with their updates; a block of TD-MPC2 random steps, burst updates
+or planned steps). ``train(key, hyper)`` is ``init`` followed by
 `run_iterations` (one while loop over the iteration index): one compiled program, vmappable over
 keys and hyperparameters. `run_training` calls the same while loop from a host loop, a few
 iterations per call, to print progress. The iteration's randomness lives in the state, so the
@@ -32,21 +33,33 @@ from x8jax.targets import targets_rad
 
 
 class Trainer(NamedTuple):
-    """One algorithm bound to a config and environment settings."""
+    """One algorithm bound to a config and environment settings.
 
-    init: Callable  # (key, hyper) -> (state, untrained evaluation dict)
+    ``update`` returns metrics of one structure on every iteration (NaN where an iteration has
+    no value), with ``episode_return`` among them. Iterations step the environment uniformly
+    (``env_steps_init + i * env_steps_per_iteration`` steps after i of them) unless
+    ``env_steps_schedule`` says otherwise (TD-MPC2's burst iterations step none)."""
+
+    init: Callable  # (key, hyper) -> (state, untrained evaluation dict, possibly empty)
     update: Callable  # (state, iteration index) -> (state, metrics dict)
     policy_params: Callable  # state -> parameters of `policy`
     policy: Policy
     num_iterations: int
     env_steps_per_iteration: int  # per seed; init's random steps are counted in env_steps_init
     env_steps_init: int
-    default_hyper: Any
+    default_hyper: Any  # the vmappable hyperparameters (a pytree; () when there are none)
+    env_steps_schedule: Callable[[int], int] | None = None  # iterations -> env steps per model
+
+    def env_steps_after(self, iterations: int) -> int:
+        """Environment steps per model after ``iterations`` iterations, init's included."""
+        if self.env_steps_schedule is not None:
+            return self.env_steps_schedule(iterations)
+        return self.env_steps_init + iterations * self.env_steps_per_iteration
 
     @property
     def total_env_steps(self) -> int:
         """Environment steps per model over the whole run, random steps included."""
-        return self.env_steps_init + self.num_iterations * self.env_steps_per_iteration
+        return self.env_steps_after(self.num_iterations)
 
 
 def train_from(trainer: Trainer) -> Callable:
@@ -118,7 +131,8 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
     resumes from it, ending with the same bits as an uninterrupted run. Returns
     ``(result, timing)``: ``result`` equal to ``jax.vmap(train)(keys, hyper)``; ``timing`` with
     the seconds spent, the aggregate env-steps/s after the first (compiling) call and the
-    iteration this call resumed from.
+    iteration this call resumed from. A progress line gives the rate since the previous line
+    (env-steps/s, or iterations/s over iterations that stepped no environment).
     """
     n, total = keys.shape[0], trainer.num_iterations
     chunk = max(1, total // 20) if chunk is None else chunk
@@ -138,6 +152,7 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
     jax.block_until_ready(state)
     init_s = time.time() - start
     last_print, first_done, first_stop = start, None, resumed_from
+    window = None  # (time, iteration) the next line's rate counts from: after the first call
     for begin in range(resumed_from, total, chunk):
         stop = min(begin + chunk, total)
         state, metrics = run(state, metrics, jnp.asarray(begin, jnp.int32),
@@ -147,31 +162,42 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
             save_progress(checkpoint, (state, metrics, eval_untrained), {"next_iteration": stop})
         now = time.time()
         if first_done is None:
-            first_done, first_stop = now, stop
+            first_done, first_stop, window = now, stop, (now, stop)
         if now - last_print >= print_every_s or stop == total:
             latest = jax.device_get(jax.tree.map(lambda m: m[:, stop - 1], metrics))
-            steps = trainer.env_steps_init + stop * trainer.env_steps_per_iteration
-            rate = ((stop - first_stop) * trainer.env_steps_per_iteration * n
-                    / (now - first_done) if stop > first_stop else float("nan"))
-            say(f"{label}: iteration {stop}/{total}, {steps:,} env steps x {n} model(s), "
-                f"{rate:,.0f} env-steps/s, {now - start:.0f} s elapsed" + _latest_text(latest))
-            last_print = now
+            say(f"{label}: iteration {stop}/{total}, {trainer.env_steps_after(stop):,} env steps "
+                f"x {n} model(s), {_rate_text(trainer, n, window[1], stop, now - window[0])}, "
+                f"{now - start:.0f} s elapsed" + _latest_text(latest))
+            last_print, window = now, (now, stop)
     end = time.time()
     first_done = end if first_done is None else first_done
     timing = {"train_seconds": end - start, "init_seconds": init_s,
               "first_call_seconds": first_done - start - init_s, "resumed_from": resumed_from,
               "env_steps_per_model": trainer.total_env_steps,
-              "env_steps_per_s": ((total - first_stop) * trainer.env_steps_per_iteration * n
-                                  / (end - first_done) if total > first_stop else float("nan"))}
+              "env_steps_per_s": ((trainer.total_env_steps - trainer.env_steps_after(first_stop))
+                                  * n / (end - first_done) if total > first_stop
+                                  else float("nan"))}
     result = {"policy_params": jax.vmap(trainer.policy_params)(state), "metrics": metrics,
               "eval_untrained": eval_untrained}
     return result, timing
+
+
+def _rate_text(trainer: Trainer, n: int, begin: int, stop: int, seconds: float) -> str:
+    """Aggregate env-steps/s over iterations begin ... stop - 1 (NaN over none), or
+    iterations/s where they stepped no environment (updates only)."""
+    steps = trainer.env_steps_after(stop) - trainer.env_steps_after(begin)
+    if stop > begin and steps == 0:
+        return f"updates only, {(stop - begin) / seconds:,.2f} iterations/s"
+    rate = steps * n / seconds if stop > begin else float("nan")
+    return f"{rate:,.0f} env-steps/s"
 
 
 def _latest_text(m) -> str:
     """The iteration's mean episode return and evaluation RMSE, where there are any."""
     parts = []
     for name, label, digits in (("episode_return", "return", 1), ("eval_rmse", "eval rmse", 4)):
+        if name not in m:
+            continue
         values = np.asarray(m[name])
         if not np.all(np.isnan(values)):
             parts.append(f", {label} {np.nanmean(values):.{digits}f}")
@@ -249,11 +275,13 @@ def adam(learning_rate, eps: float, max_grad_norm=None):
 
 
 class PresetConfig:
-    """Mixin for frozen config dataclasses with a ``hyper`` field (the vmappable values).
+    """Mixin for frozen config dataclasses, optionally with a ``hyper`` field (the vmappable
+    values).
 
     ``Config.preset(name, **overrides)``: the class's ``PRESETS[name]`` settings, then
-    ``overrides``; names of ``hyper`` fields go into ``hyper``. ``to_dict`` / ``from_dict``
-    round-trip through JSON (saved with checkpoints).
+    ``overrides``; names of ``hyper`` fields go into ``hyper``. ``replace`` checks the names and
+    calls `validate`. ``to_dict`` / ``from_dict`` round-trip through JSON (saved with
+    checkpoints).
     """
 
     PRESETS: dict = {}
@@ -265,18 +293,24 @@ class PresetConfig:
                              f"{sorted(cls.PRESETS)}")
         return cls().replace(**{**cls.PRESETS[name], **overrides})
 
+    @classmethod
+    def _has_hyper(cls) -> bool:
+        return any(f.name == "hyper" for f in dataclasses.fields(cls))
+
     def replace(self, **changes):
-        hyper_type = type(self.hyper)
         fields = {f.name for f in dataclasses.fields(self)}
-        hyper_fields = {f.name for f in dataclasses.fields(hyper_type)}
+        hyper_fields = ({f.name for f in dataclasses.fields(self.hyper)} if self._has_hyper()
+                        else set())
         unknown = set(changes) - fields - hyper_fields
         if unknown:
-            raise ValueError(f"unknown {type(self).__name__} settings {sorted(unknown)}; known: "
-                             f"{sorted(fields - {'hyper'})}, hyperparameters "
-                             f"{sorted(hyper_fields)}")
-        hyper_changes = {k: changes.pop(k) for k in list(changes) if k in hyper_fields}
-        hyper = changes.pop("hyper", self.hyper).replace(**hyper_changes)
-        config = dataclasses.replace(self, hyper=hyper, **changes)
+            known = f"known: {sorted(fields - {'hyper'})}"
+            if hyper_fields:
+                known += f", hyperparameters {sorted(hyper_fields)}"
+            raise ValueError(f"unknown {type(self).__name__} settings {sorted(unknown)}; {known}")
+        if hyper_fields:
+            hyper_changes = {k: changes.pop(k) for k in list(changes) if k in hyper_fields}
+            changes["hyper"] = changes.pop("hyper", self.hyper).replace(**hyper_changes)
+        config = dataclasses.replace(self, **changes)
         config.validate()
         return config
 
@@ -296,9 +330,9 @@ class PresetConfig:
     @classmethod
     def from_dict(cls, data: dict):
         data = dict(data)
-        hyper = type(cls().hyper)(**data.pop("hyper", {}))
+        hyper = {"hyper": type(cls().hyper)(**data.pop("hyper", {}))} if cls._has_hyper() else {}
         data = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
-        return cls(hyper=hyper, **data)
+        return cls(**hyper, **data)
 
 
 def check_positive(config, *names) -> None:

@@ -84,7 +84,9 @@ def mlp(params: dict, x, activation: str):
 
 
 def normal_log_prob(x, mean, log_std):
-    """Log-density of a diagonal Gaussian, summed over the last axis."""
+    """Log-density of a diagonal Gaussian, summed over the last axis. Written out rather than
+    distrax's, which rounds differently (it divides by ``exp(log_std)`` and takes its log), so
+    the trained numbers would change; `benchmarks.distributions` measures both."""
     z = (x - mean) * jnp.exp(-log_std)
     return jnp.sum(-0.5 * z**2 - log_std - 0.5 * math.log(2 * math.pi), axis=-1)
 

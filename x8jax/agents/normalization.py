@@ -60,3 +60,13 @@ class RewardNormalizer:
         returns = self.returns * gamma * (1.0 - reset.astype(reward.dtype)) + reward
         rms = self.rms.update(returns, jnp.zeros_like(returns), jnp.ones_like(returns))
         return RewardNormalizer(returns=returns, rms=rms), reward / jnp.sqrt(rms.var + 1e-8)
+
+    def step(self, reward, terminated, truncated, gamma, enabled: bool,
+             reset_on_truncation: bool) -> tuple:
+        """(new normaliser, the reward the learner sees) as the configs ask: `normalize` with
+        the return restarting on termination (gymnasium), or on any episode end with
+        ``reset_on_truncation``; the raw reward unless ``enabled`` (static switches)."""
+        if not enabled:
+            return self, reward
+        return self.normalize(reward, (terminated | truncated) if reset_on_truncation
+                              else terminated, gamma)

@@ -12,18 +12,25 @@ AVP is a reward setting of the environment (``env_params.reward_clips``).
 
 ``make_train(config, env_params) -> train(key, hyper=None)``; ``jax.jit(jax.vmap(train))(keys)``
 trains every seed at once, and a batch of `PPOHyper` values vmaps hyperparameters beside them.
+
+Layout: the networks (`actor_distribution`, `value`), the pure loss (`ppo_loss`), GAE and the
+flat `training_batch`, the update steps (`minibatch_step`, `epoch`), the `rollout`, and
+`make_trainer` tying them into the training loop.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
+import chex
 import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
 
+from x8jax.agents import registry
 from x8jax.agents.common import (EpisodeStats, PresetConfig, Trainer, adam, check_positive,
                                  finite_obs, make_periodic_eval, maybe_evaluate, mean_finished,
                                  train_from)
@@ -107,9 +114,17 @@ class PPOState:
     hyper: PPOHyper
 
 
+def actor_distribution(params, obs):
+    """Mean and (broadcast, state-independent) log-std of the Gaussian policy."""
+    mean = mlp(params["actor"], obs, "tanh")
+    return mean, jnp.broadcast_to(params["log_std"], mean.shape)
+
+
 def ppo_act(actor_params, policy_state, obs, key):
     """Deterministic action: the Gaussian mean, clipped to [-1, 1]."""
     del key
+    chex.assert_axis_dimension(obs, -1, OBS_SIZE,
+                               custom_message=f"PPO acts on {OBS_SIZE}-value observations")
     return jnp.clip(mlp(actor_params, obs, "tanh"), -1.0, 1.0), policy_state
 
 
@@ -129,13 +144,18 @@ def init_params(key, config: PPOConfig) -> dict:
 
 
 def value(params, obs):
+    """The critic's state value."""
     return mlp(params["critic"], obs, "tanh")[..., 0]
 
 
-def loss_fn(params, batch, hyper: PPOHyper):
+def optimizer(hyper: PPOHyper, learning_rate):
+    """Adam (eps 1e-5) after global-norm gradient clipping, at ``learning_rate``."""
+    return adam(learning_rate, 1e-5, hyper.max_grad_norm)
+
+
+def ppo_loss(params, batch, hyper: PPOHyper):
     """Clipped surrogate + clipped value loss - entropy bonus + CAPS temporal term."""
-    mean = mlp(params["actor"], batch["obs"], "tanh")
-    log_std = jnp.broadcast_to(params["log_std"], mean.shape)
+    mean, log_std = actor_distribution(params, batch["obs"])
     log_ratio = normal_log_prob(batch["action"], mean, log_std) - batch["log_prob"]
     ratio = jnp.exp(log_ratio)
     adv = batch["advantage"]
@@ -173,18 +193,74 @@ def advantages_and_returns(traj: dict, last_value, hyper: PPOHyper):
     return adv, adv + traj["value"]
 
 
+def training_batch(params, traj: dict, last_obs, hyper: PPOHyper) -> dict:
+    """A (T, N) rollout as one flat batch: advantages, returns, and CAPS's next observations
+    (the observation itself where the episode ended)."""
+    traj = {**traj, "final_value": value(params, traj["final_obs"])}
+    advantage, returns = advantages_and_returns(traj, value(params, last_obs), hyper)
+    following_obs = jnp.concatenate([traj["obs"][1:], last_obs[None]])
+    batch = {"obs": traj["obs"], "action": traj["action"], "log_prob": traj["log_prob"],
+             "value": traj["value"], "advantage": advantage, "return": returns,
+             "caps_next_obs": jnp.where(traj["done"][..., None], traj["obs"], following_obs)}
+    return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), batch)
+
+
+def minibatch_step(tx, hyper: PPOHyper, carry, minibatch):
+    """One gradient step on `ppo_loss`; carry = (params, optimizer state)."""
+    params, opt_state = carry
+    grads, info = jax.grad(ppo_loss, has_aux=True)(params, minibatch, hyper)
+    updates, opt_state = tx.update(grads, opt_state, params)
+    return (optax.apply_updates(params, updates), opt_state), info
+
+
+def epoch(tx, hyper: PPOHyper, batch: dict, num_minibatches: int, carry, key):
+    """One pass over the batch, shuffled, in ``num_minibatches`` steps."""
+    order = jax.random.permutation(key, jax.tree.leaves(batch)[0].shape[0])
+    minibatches = jax.tree.map(
+        lambda x: x[order].reshape((num_minibatches, -1) + x.shape[1:]), batch)
+    return jax.lax.scan(functools.partial(minibatch_step, tx, hyper), carry, minibatches)
+
+
+def rollout(env: AttitudeEnv, env_params: EnvParams, config: PPOConfig, state: PPOState, key):
+    """``num_steps`` steps of every environment, sampling the policy; returns the final
+    (env state, obs, normaliser, episode stats) and the (T, N) trajectory."""
+    params, hyper = state.params, state.hyper
+    step_envs = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+
+    def one_step(carry, step_key):
+        env_state, obs, normalizer, episodes = carry
+        k_act, k_env = jax.random.split(step_key)
+        mean, log_std = actor_distribution(params, obs)
+        action = mean + jnp.exp(log_std) * jax.random.normal(k_act, mean.shape, mean.dtype)
+        next_obs, env_state, reward, terminated, truncated, info = step_envs(
+            jax.random.split(k_env, config.num_envs), env_state, action, env_params)
+        done = terminated | truncated
+        normalizer, train_reward = normalizer.step(
+            reward, terminated, truncated, hyper.gamma, config.normalize_reward,
+            config.return_reset_on_truncation)
+        episodes, finished_return, finished_length = episodes.step(reward, done)
+        record = {"obs": obs, "action": action,
+                  "log_prob": normal_log_prob(action, mean, log_std),
+                  "value": value(params, obs), "reward": train_reward,
+                  "terminated": terminated, "done": done,
+                  "final_obs": finite_obs(info["final_obs"]),
+                  "finished_return": finished_return, "finished_length": finished_length}
+        return (env_state, next_obs, normalizer, episodes), record
+
+    carry = (state.env_state, state.obs, state.normalizer, state.episodes)
+    return jax.lax.scan(one_step, carry, jax.random.split(key, config.num_steps))
+
+
 def make_trainer(config: PPOConfig, env_params: EnvParams, env: AttitudeEnv = AttitudeEnv()):
+    """PPO as a `Trainer`: each iteration a rollout, GAE and the epochs of minibatch steps."""
     config.validate()
     num_updates = config.num_updates
     periodic_eval = make_periodic_eval(POLICY, env_params, config.eval_targets, config.eval_steps)
-    step_envs = jax.vmap(env.step, in_axes=(0, 0, 0, None))
-
-    def optimizer(hyper, learning_rate):
-        return adam(learning_rate, 1e-5, hyper.max_grad_norm)
 
     def init(key, hyper: PPOHyper):
-        dtype = jnp.zeros(()).dtype
-        hyper = jax.tree.map(lambda x: jnp.asarray(x, dtype), hyper)
+        chex.assert_shape(jax.random.key_data(key), (2,),
+                          custom_message="one PRNG key per model; vmap train over keys")
+        hyper = jax.tree.map(lambda x: jnp.asarray(x, jnp.zeros(()).dtype), hyper)
         k_params, k_env, k_state = jax.random.split(key, 3)
         params = init_params(k_params, config)
         obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(
@@ -196,74 +272,24 @@ def make_trainer(config: PPOConfig, env_params: EnvParams, env: AttitudeEnv = At
                          episodes=EpisodeStats.create(config.num_envs), key=k_state, hyper=hyper)
         return state, periodic_eval(params["actor"])
 
-    def rollout(state: PPOState, key):
-        params, hyper = state.params, state.hyper
-
-        def one_step(carry, step_key):
-            env_state, obs, normalizer, episodes = carry
-            k_act, k_env = jax.random.split(step_key)
-            mean = mlp(params["actor"], obs, "tanh")
-            log_std = jnp.broadcast_to(params["log_std"], mean.shape)
-            action = mean + jnp.exp(log_std) * jax.random.normal(k_act, mean.shape, mean.dtype)
-            next_obs, env_state, reward, terminated, truncated, info = step_envs(
-                jax.random.split(k_env, config.num_envs), env_state, action, env_params)
-            done = terminated | truncated
-            if config.normalize_reward:
-                reset = done if config.return_reset_on_truncation else terminated
-                normalizer, train_reward = normalizer.normalize(reward, reset, hyper.gamma)
-            else:
-                train_reward = reward
-            episodes, finished_return, finished_length = episodes.step(reward, done)
-            record = {"obs": obs, "action": action,
-                      "log_prob": normal_log_prob(action, mean, log_std),
-                      "value": value(params, obs), "reward": train_reward,
-                      "terminated": terminated, "done": done,
-                      "final_obs": finite_obs(info["final_obs"]),
-                      "finished_return": finished_return, "finished_length": finished_length}
-            return (env_state, next_obs, normalizer, episodes), record
-
-        carry = (state.env_state, state.obs, state.normalizer, state.episodes)
-        carry, traj = jax.lax.scan(one_step, carry, jax.random.split(key, config.num_steps))
-        return carry, traj
-
     def update(state: PPOState, index):
         hyper = state.hyper
         key, k_rollout, k_epochs = jax.random.split(state.key, 3)
-        (env_state, obs, normalizer, episodes), traj = rollout(state, k_rollout)
-
-        traj["final_value"] = value(state.params, traj["final_obs"])
-        advantage, returns = advantages_and_returns(traj, value(state.params, obs), hyper)
-        following_obs = jnp.concatenate([traj["obs"][1:], obs[None]])
-        batch = {"obs": traj["obs"], "action": traj["action"], "log_prob": traj["log_prob"],
-                 "value": traj["value"], "advantage": advantage, "return": returns,
-                 "caps_next_obs": jnp.where(traj["done"][..., None], traj["obs"], following_obs)}
-        batch = jax.tree.map(lambda x: x.reshape((config.batch_size,) + x.shape[2:]), batch)
-
-        frac = 1.0 - index / num_updates if config.anneal_lr else 1.0
-        tx = optimizer(hyper, hyper.learning_rate * frac)
-
-        def epoch(carry, epoch_key):
-            order = jax.random.permutation(epoch_key, config.batch_size)
-            minibatches = jax.tree.map(
-                lambda x: x[order].reshape((config.num_minibatches, -1) + x.shape[1:]), batch)
-
-            def minibatch(carry, mb):
-                params, opt_state = carry
-                grads, info = jax.grad(loss_fn, has_aux=True)(params, mb, hyper)
-                updates, opt_state = tx.update(grads, opt_state, params)
-                return (optax.apply_updates(params, updates), opt_state), info
-
-            return jax.lax.scan(minibatch, carry, minibatches)
-
+        (env_state, obs, normalizer, episodes), traj = rollout(env, env_params, config, state,
+                                                               k_rollout)
+        batch = training_batch(state.params, traj, obs, hyper)
+        learning_rate = hyper.learning_rate * (1.0 - index / num_updates if config.anneal_lr
+                                               else 1.0)
+        one_epoch = functools.partial(epoch, optimizer(hyper, learning_rate), hyper, batch,
+                                      config.num_minibatches)
         (params, opt_state), infos = jax.lax.scan(
-            epoch, (state.params, state.opt_state),
+            one_epoch, (state.params, state.opt_state),
             jax.random.split(k_epochs, config.update_epochs))
-
         episode_return, episode_length = mean_finished(
             traj["finished_return"], traj["finished_length"], traj["done"])
         metrics = {**jax.tree.map(jnp.mean, infos),
                    "episode_return": episode_return, "episode_length": episode_length,
-                   "reward_scale": normalizer.scale, "learning_rate": hyper.learning_rate * frac,
+                   "reward_scale": normalizer.scale, "learning_rate": learning_rate,
                    **maybe_evaluate(periodic_eval, params["actor"], index, config.eval_every,
                                     num_updates - 1)}
         state = state.replace(params=params, opt_state=opt_state, env_state=env_state, obs=obs,
@@ -279,3 +305,13 @@ def make_trainer(config: PPOConfig, env_params: EnvParams, env: AttitudeEnv = At
 def make_train(config: PPOConfig, env_params: EnvParams):
     """``train(key, hyper=None) -> {"policy_params", "metrics", "eval_untrained"}``."""
     return train_from(make_trainer(config, env_params))
+
+
+AVP_CLIPS = (0.45, 0.45, 0.1)  # the paper's AVP reward clips for PPO (c_phi, c_theta, c_delta)
+
+registry.register(registry.Algorithm(
+    name="ppo", config_type=PPOConfig, make_trainer=make_trainer,
+    policy=lambda config: POLICY,
+    variants={"base": registry.BASE, "caps": registry.caps("caps_lambda"),
+              "avp": registry.avp(AVP_CLIPS)},
+    wind_variant="caps", description="PPO as the paper's CleanRL code ran it"))

@@ -1,5 +1,9 @@
 """A fixed-capacity ring replay buffer over any pytree of transitions, pure and vmappable.
 
+Two ways to sample: `ReplayBuffer.sample` draws single transitions (SAC), and
+`ReplayBuffer.sample_sequences` draws windows of consecutive transitions with a mask that ends at
+the first episode end (TD-MPC2; the transitions then hold a boolean ``done``).
+
 Within a block of training steps new transitions go to a small `Pending` block, and the big
 buffer is only read; `ReplayBuffer.flush` writes the block at the end. Sampling sees the pending
 transitions as if they had been added already (the ``size`` most recent transitions of the
@@ -43,6 +47,8 @@ class Pending:
 
 @struct.dataclass
 class ReplayBuffer:
+    """The ``size`` most recent transitions of a stream, in a ring of ``capacity`` slots."""
+
     data: dict  # pytree, every leaf (capacity, ...)
     pointer: jnp.ndarray  # next slot to write
     size: jnp.ndarray  # slots filled
@@ -92,3 +98,24 @@ class ReplayBuffer:
         return jax.tree.map(
             lambda f, s: jnp.where(recent.reshape(recent.shape + (1,) * (f.ndim - 1)), f, s),
             fresh, stored)
+
+    def sample_sequences(self, key, batch_size: int, horizon: int):
+        """``batch_size`` windows of ``horizon`` consecutive transitions, each start drawn
+        uniformly among the windows inside those held (pending ones are not seen).
+
+        Returns ``(window, mask)``: ``window`` the data with every leaf (horizon, batch_size,
+        ...), oldest step first; ``mask`` (horizon, batch_size) bool, True while no earlier step
+        of the window ended an episode (the data's ``done`` leaf), so the steps after an episode
+        end can be left out.
+        """
+        if not isinstance(self.data, dict) or "done" not in self.data:
+            raise ValueError("sample_sequences needs transitions with a boolean 'done' entry; "
+                             f"these hold {jax.tree.structure(self.data)}")
+        oldest = (self.pointer - self.size) % self.capacity
+        start = jax.random.randint(key, (batch_size,), 0,
+                                   jnp.maximum(self.size - horizon + 1, 1))
+        slot = (oldest + start[None, :] + jnp.arange(horizon)[:, None]) % self.capacity
+        window = jax.tree.map(lambda store: store[slot], self.data)
+        ended_before = jnp.concatenate([jnp.zeros_like(window["done"][:1]),
+                                        window["done"][:-1]])
+        return window, jnp.cumsum(ended_before, axis=0) == 0

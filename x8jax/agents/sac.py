@@ -3,9 +3,9 @@
 After ``learning_starts`` uniformly random steps, every environment step is followed by one
 twin-Q update (batch from the replay buffer, the step's transition included), every
 ``policy_frequency``-th step by that many actor (and entropy-temperature) updates on the same
-batch, and by a Polyak update of the target Qs (``tau``) each step. The actor is a ReLU MLP giving mean and log-std
-(``log_std = -5 + 3.5 (tanh(x) + 1)``); actions are ``tanh`` of a Gaussian sample with the
-log-prob corrected for the squashing. Rewards are normalised as gymnasium's ``NormalizeReward``
+batch, and by a Polyak update of the target Qs (``tau``) each step. The actor is a ReLU MLP
+giving mean and log-std (``log_std = -5 + 3.5 (tanh(x) + 1)``); actions are ``tanh`` of a
+Gaussian sample with the log-prob corrected for the squashing. Rewards are normalised as gymnasium's ``NormalizeReward``
 before they are stored. Truncation bootstraps: the buffer stores the episode's real last
 observation as ``next_obs`` and only termination zeroes the next value. CAPS adds
 ``caps_lambda * mean((tanh(mu(s_t)) - tanh(mu(s_t+1)))^2)`` to the actor loss, with
@@ -13,17 +13,25 @@ observation as ``next_obs`` and only termination zeroes the next value. CAPS add
 
 One iteration is a block of ``steps_per_iteration`` environment steps with their updates;
 ``make_train(config, env_params) -> train(key, hyper=None)``, vmappable over keys and `SACHyper`.
+
+Layout: the networks (`actor_outputs`, `sample_action`, `q_values`), the pure losses (`q_loss`,
+`actor_loss` with CAPS, `temperature_loss`), the update steps on a `SACState` (`update_q`,
+`update_policy`, `update_targets`), the environment step (`env_step`), and `make_trainer`
+tying them into the training loop.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 
+import chex
 import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
 
+from x8jax.agents import registry
 from x8jax.agents.common import (EpisodeStats, PresetConfig, Trainer, adam, check_positive,
                                  finite_obs, make_periodic_eval, maybe_evaluate, mean_finished,
                                  train_from)
@@ -132,7 +140,10 @@ def actor_outputs(actor_params, obs):
 
 
 def sample_action(actor_params, obs, key):
-    """A tanh-squashed Gaussian sample and its log-prob (from the pre-tanh sample)."""
+    """A tanh-squashed Gaussian sample and its log-prob (from the pre-tanh sample), with
+    CleanRL's squashing correction ``log(1 - tanh(u)^2 + 1e-6)``: what the paper trained with
+    (it floors the correction once tanh saturates; distrax's exact ``Tanh`` bijector would change
+    the numbers, see `benchmarks.distributions`)."""
     mean, log_std = actor_outputs(actor_params, obs)
     u = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape, mean.dtype)
     action = jnp.tanh(u)
@@ -141,12 +152,15 @@ def sample_action(actor_params, obs, key):
 
 
 def deterministic_action(actor_params, obs):
+    """tanh of the Gaussian mean: the evaluated action, and what CAPS smooths."""
     return jnp.tanh(actor_outputs(actor_params, obs)[0])
 
 
 def sac_act(actor_params, policy_state, obs, key):
     """Deterministic action: tanh of the mean."""
     del key
+    chex.assert_axis_dimension(obs, -1, OBS_SIZE,
+                               custom_message=f"SAC acts on {OBS_SIZE}-value observations")
     return deterministic_action(actor_params, obs), policy_state
 
 
@@ -169,148 +183,191 @@ def init_params(key, config: SACConfig) -> dict:
     return {"actor": actor, "q": q, "q_target": q}
 
 
+def optimizers(hyper: SACHyper) -> dict:
+    """Adam for the actor, the twin Qs and the log temperature, each at its own rate."""
+    return {"actor": adam(hyper.policy_lr, 1e-8), "q": adam(hyper.q_lr, 1e-8),
+            "alpha": adam(hyper.alpha_lr, 1e-8)}
+
+
+def q_loss(q_params, params, log_alpha, batch, hyper: SACHyper, key):
+    """Both heads' mean squared errors to the soft TD target, summed; aux: the mean Q.
+
+    The target, ``r + gamma (1 - terminated) (min target Q - alpha log pi)`` at a fresh next
+    action, carries no gradient."""
+    next_action, next_log_prob = sample_action(params["actor"], batch["next_obs"], key)
+    next_q = q_values(params["q_target"], batch["next_obs"], next_action).min(axis=0)
+    next_q = next_q - jnp.exp(log_alpha) * next_log_prob
+    not_terminal = 1.0 - batch["terminated"].astype(next_q.dtype)
+    target = jax.lax.stop_gradient(batch["reward"] + hyper.gamma * not_terminal * next_q)
+    q = q_values(q_params, batch["obs"], batch["action"])
+    return jnp.sum(jnp.mean((q - target) ** 2, axis=-1)), q.mean()
+
+
+def actor_loss(actor_params, q_params, log_alpha, batch, hyper: SACHyper, key):
+    """``mean(alpha log pi - min Q)`` at a fresh action plus CAPS's temporal term; aux: that
+    term. CAPS's next state is the state itself where the episode ended."""
+    action, log_prob = sample_action(actor_params, batch["obs"], key)
+    q = q_values(q_params, batch["obs"], action).min(axis=0)
+    caps_next = jnp.where(batch["ended"][:, None], batch["obs"], batch["next_obs"])
+    caps = jnp.mean((deterministic_action(actor_params, batch["obs"])
+                     - deterministic_action(actor_params, caps_next)) ** 2)
+    return jnp.mean(jnp.exp(log_alpha) * log_prob - q) + hyper.caps_lambda * caps, caps
+
+
+def temperature_loss(log_alpha, actor_params, batch, hyper: SACHyper, key):
+    """CleanRL's autotune loss ``mean(-alpha (log pi + target entropy))``, log pi held fixed."""
+    _, log_prob = sample_action(actor_params, batch["obs"], key)
+    entropy_gap = jax.lax.stop_gradient(log_prob + hyper.target_entropy)
+    return jnp.mean(-jnp.exp(log_alpha) * entropy_gap)
+
+
+def apply_gradients(s: SACState, name: str, grads) -> SACState:
+    """``s`` after one Adam step of ``params[name]`` ("actor", "q") or of log alpha ("alpha")."""
+    current = s.log_alpha if name == "alpha" else s.params[name]
+    updates, opt_state = optimizers(s.hyper)[name].update(grads, s.opt_states[name])
+    stepped = optax.apply_updates(current, updates)
+    opt_states = {**s.opt_states, name: opt_state}
+    if name == "alpha":
+        return s.replace(log_alpha=stepped, opt_states=opt_states)
+    return s.replace(params={**s.params, name: stepped}, opt_states=opt_states)
+
+
+def update_q(s: SACState, batch, key):
+    """One step of the twin Qs on `q_loss`."""
+    (loss, q_mean), grads = jax.value_and_grad(q_loss, has_aux=True)(
+        s.params["q"], s.params, s.log_alpha, batch, s.hyper, key)
+    return apply_gradients(s, "q", grads), {"q_loss": loss, "q_mean": q_mean}
+
+
+def update_actor(s: SACState, batch, key):
+    """One step of the actor on `actor_loss`."""
+    (loss, caps), grads = jax.value_and_grad(actor_loss, has_aux=True)(
+        s.params["actor"], s.params["q"], s.log_alpha, batch, s.hyper, key)
+    return apply_gradients(s, "actor", grads), {"actor_loss": loss, "caps_loss": caps}
+
+
+def update_temperature(s: SACState, batch, key) -> SACState:
+    """One step of log alpha on `temperature_loss`, with the actor just updated."""
+    grads = jax.grad(temperature_loss)(s.log_alpha, s.params["actor"], batch, s.hyper, key)
+    return apply_gradients(s, "alpha", grads)
+
+
+def update_targets(s: SACState) -> SACState:
+    """Polyak averaging of the target Qs towards the Qs (rate ``tau``)."""
+    tau = s.hyper.tau
+    q_target = jax.tree.map(lambda q, t: tau * q + (1.0 - tau) * t, s.params["q"],
+                            s.params["q_target"])
+    return s.replace(params={**s.params, "q_target": q_target})
+
+
+def update_policy(s: SACState, batch, key, config: SACConfig):
+    """CleanRL's delayed policy update: ``policy_frequency`` actor steps on one batch, each
+    followed by a temperature step when ``autotune``; reports the last actor step."""
+    for k in jax.random.split(key, config.policy_frequency):
+        k_actor, k_alpha = jax.random.split(k)
+        s, info = update_actor(s, batch, k_actor)
+        if config.autotune:
+            s = update_temperature(s, batch, k_alpha)
+    return s, info
+
+
+def skip_policy_update(s: SACState, batch, key):
+    """`update_policy`'s other branch: no step, NaN losses (left out of the iteration's mean)."""
+    del batch, key
+    nan = jnp.asarray(jnp.nan, s.log_alpha.dtype)
+    return s, {"actor_loss": nan, "caps_loss": nan}
+
+
+def env_step(env: AttitudeEnv, env_params: EnvParams, config: SACConfig, s: SACState, key,
+             uniform: bool):
+    """Act in every environment (uniformly at random, or sampling the actor) and step them.
+
+    Returns the new state, the transitions to store (not stored yet: the buffer stores the
+    episode's real last observation as ``next_obs``) and the finished-episode record."""
+    k_act, k_env = jax.random.split(key)
+    if uniform:
+        action = jax.random.uniform(k_act, (config.num_envs, ACTION_SIZE), s.obs.dtype, -1.0,
+                                    1.0)
+    else:
+        action, _ = sample_action(s.params["actor"], s.obs, k_act)
+    next_obs, env_state, reward, terminated, truncated, info = jax.vmap(
+        env.step, in_axes=(0, 0, 0, None))(
+        jax.random.split(k_env, config.num_envs), s.env_state, action, env_params)
+    done = terminated | truncated
+    normalizer, stored_reward = s.normalizer.step(
+        reward, terminated, truncated, s.hyper.gamma, config.normalize_reward,
+        config.return_reset_on_truncation)
+    episodes, finished_return, finished_length = s.episodes.step(reward, done)
+    transition = {
+        "obs": s.obs, "action": action, "reward": stored_reward,
+        "next_obs": jnp.where(done[:, None], finite_obs(info["final_obs"]), next_obs),
+        "terminated": terminated, "ended": done}
+    s = s.replace(env_state=env_state, obs=next_obs, normalizer=normalizer, episodes=episodes)
+    return s, transition, {"finished_return": finished_return,
+                           "finished_length": finished_length, "done": done}
+
+
+def initial_state(config: SACConfig, env: AttitudeEnv, env_params: EnvParams, hyper: SACHyper,
+                  k_params, k_env, k_state) -> SACState:
+    """Fresh networks and optimizers, reset environments, an empty buffer."""
+    dtype = jnp.zeros(()).dtype
+    params = init_params(k_params, config)
+    log_alpha = jnp.log(hyper.initial_alpha)
+    opts = optimizers(hyper)
+    obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(
+        jax.random.split(k_env, config.num_envs), env_params)
+    example = {"obs": obs[0], "action": jnp.zeros((ACTION_SIZE,), dtype),
+               "reward": jnp.zeros((), dtype), "next_obs": obs[0],
+               "terminated": jnp.asarray(False), "ended": jnp.asarray(False)}
+    return SACState(params=params, log_alpha=log_alpha,
+                    opt_states={"actor": opts["actor"].init(params["actor"]),
+                                "q": opts["q"].init(params["q"]),
+                                "alpha": opts["alpha"].init(log_alpha)},
+                    env_state=env_state, obs=obs,
+                    normalizer=RewardNormalizer.create(config.num_envs),
+                    episodes=EpisodeStats.create(config.num_envs),
+                    buffer=ReplayBuffer.create(example, config.buffer_size), key=k_state,
+                    hyper=hyper)
+
+
 def make_trainer(config: SACConfig, env_params: EnvParams, env: AttitudeEnv = AttitudeEnv()):
+    """SAC as a `Trainer`: ``init`` takes the uniformly random steps, each iteration
+    ``steps_per_iteration`` steps with their updates."""
     config.validate()
     periodic_eval = make_periodic_eval(POLICY, env_params, config.eval_targets, config.eval_steps)
-    step_envs = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+    step = functools.partial(env_step, env, env_params, config)
+    policy_update = functools.partial(update_policy, config=config)
     n_envs = config.num_envs
 
-    def optimizers(hyper):
-        return {"actor": adam(hyper.policy_lr, 1e-8), "q": adam(hyper.q_lr, 1e-8),
-                "alpha": adam(hyper.alpha_lr, 1e-8)}
-
-    def env_step(s: SACState, key, uniform: bool):
-        """Act (uniformly at random, or sampling the actor) and step; returns the transition
-        to store, not yet stored."""
-        k_act, k_env = jax.random.split(key)
-        if uniform:
-            action = jax.random.uniform(k_act, (n_envs, ACTION_SIZE), s.obs.dtype, -1.0, 1.0)
-        else:
-            action, _ = sample_action(s.params["actor"], s.obs, k_act)
-        next_obs, env_state, reward, terminated, truncated, info = step_envs(
-            jax.random.split(k_env, n_envs), s.env_state, action, env_params)
-        done = terminated | truncated
-        normalizer, stored_reward = s.normalizer, reward
-        if config.normalize_reward:
-            reset = done if config.return_reset_on_truncation else terminated
-            normalizer, stored_reward = s.normalizer.normalize(reward, reset, s.hyper.gamma)
-        episodes, finished_return, finished_length = s.episodes.step(reward, done)
-        transition = {
-            "obs": s.obs, "action": action, "reward": stored_reward,
-            "next_obs": jnp.where(done[:, None], finite_obs(info["final_obs"]), next_obs),
-            "terminated": terminated, "ended": done}
-        s = s.replace(env_state=env_state, obs=next_obs, normalizer=normalizer,
-                      episodes=episodes)
-        return s, transition, {"finished_return": finished_return,
-                               "finished_length": finished_length, "done": done}
-
     def random_step(s: SACState, key):
-        s, transition, _ = env_step(s, key, uniform=True)
+        s, transition, _ = step(s, key, uniform=True)
         return s.replace(buffer=s.buffer.add(transition)), None
-
-    def q_update(s: SACState, batch, key):
-        hyper, params = s.hyper, s.params
-        next_action, next_log_prob = sample_action(params["actor"], batch["next_obs"], key)
-        next_q = q_values(params["q_target"], batch["next_obs"], next_action).min(axis=0)
-        next_q = next_q - jnp.exp(s.log_alpha) * next_log_prob
-        not_terminal = 1.0 - batch["terminated"].astype(next_q.dtype)
-        target = jax.lax.stop_gradient(batch["reward"] + hyper.gamma * not_terminal * next_q)
-
-        def loss(q_params):
-            q = q_values(q_params, batch["obs"], batch["action"])
-            return jnp.sum(jnp.mean((q - target) ** 2, axis=-1)), q.mean()
-
-        (q_loss, q_mean), grads = jax.value_and_grad(loss, has_aux=True)(params["q"])
-        updates, opt_q = optimizers(hyper)["q"].update(grads, s.opt_states["q"])
-        params = {**params, "q": optax.apply_updates(params["q"], updates)}
-        return (s.replace(params=params, opt_states={**s.opt_states, "q": opt_q}),
-                {"q_loss": q_loss, "q_mean": q_mean})
-
-    def actor_update(s: SACState, batch, key):
-        hyper, params = s.hyper, s.params
-        k_pi, k_alpha = jax.random.split(key)
-        alpha = jnp.exp(s.log_alpha)
-        caps_next = jnp.where(batch["ended"][:, None], batch["obs"], batch["next_obs"])
-
-        def loss(actor):
-            action, log_prob = sample_action(actor, batch["obs"], k_pi)
-            q = q_values(params["q"], batch["obs"], action).min(axis=0)
-            caps = jnp.mean((deterministic_action(actor, batch["obs"])
-                             - deterministic_action(actor, caps_next)) ** 2)
-            return jnp.mean(alpha * log_prob - q) + hyper.caps_lambda * caps, caps
-
-        (actor_loss, caps), grads = jax.value_and_grad(loss, has_aux=True)(params["actor"])
-        opts = optimizers(hyper)
-        updates, opt_actor = opts["actor"].update(grads, s.opt_states["actor"])
-        actor = optax.apply_updates(params["actor"], updates)
-        log_alpha, opt_alpha = s.log_alpha, s.opt_states["alpha"]
-        if config.autotune:
-            _, log_prob = sample_action(actor, batch["obs"], k_alpha)
-            entropy_gap = jax.lax.stop_gradient(log_prob + hyper.target_entropy)
-            alpha_grad = jax.grad(lambda la: jnp.mean(-jnp.exp(la) * entropy_gap))(log_alpha)
-            alpha_update, opt_alpha = opts["alpha"].update(alpha_grad, opt_alpha)
-            log_alpha = optax.apply_updates(log_alpha, alpha_update)
-        s = s.replace(params={**params, "actor": actor}, log_alpha=log_alpha,
-                      opt_states={**s.opt_states, "actor": opt_actor, "alpha": opt_alpha})
-        return s, {"actor_loss": actor_loss, "caps_loss": caps}
-
-    def target_update(s: SACState):
-        tau = s.hyper.tau
-        q_target = jax.tree.map(lambda q, t: tau * q + (1.0 - tau) * t, s.params["q"],
-                                s.params["q_target"])
-        return s.replace(params={**s.params, "q_target": q_target})
-
-    def actor_updates(s: SACState, batch, key):
-        """``policy_frequency`` actor (and temperature) updates on the same batch."""
-        infos = []
-        for k in jax.random.split(key, config.policy_frequency):
-            s, info = actor_update(s, batch, k)
-            infos.append(info)
-        return s, infos[-1]
-
-    def skip_actor_updates(s: SACState, batch, key):
-        del batch, key
-        return s, {"actor_loss": jnp.asarray(jnp.nan, s.log_alpha.dtype),
-                   "caps_loss": jnp.asarray(jnp.nan, s.log_alpha.dtype)}
 
     def train_step(carry, xs):
         """One environment step, a Q update and a target update; on every
-        ``policy_frequency``-th step the actor updates too. ``step`` counts the steps of the
-        iteration and is never batched, so the branch stays a branch under `vmap`. New
+        ``policy_frequency``-th step the policy update too. ``step_index`` counts the steps of
+        the iteration and is never batched, so the branch stays a branch under `vmap`. New
         transitions wait in ``pending`` until the iteration ends (see `x8jax.agents.replay`)."""
         s, pending = carry
-        key, step = xs
-        k_env, k_sample, k_q, k_actor = jax.random.split(key, 4)
-        s, transition, record = env_step(s, k_env, uniform=False)
+        key, step_index = xs
+        k_env, k_sample, k_q, k_policy = jax.random.split(key, 4)
+        s, transition, record = step(s, k_env, uniform=False)
         pending = pending.add(transition)
         batch = s.buffer.sample(k_sample, config.batch_size, pending)
-        s, info = q_update(s, batch, k_q)
-        s, actor_info = jax.lax.cond(step % config.policy_frequency == config.policy_frequency - 1,
-                                     actor_updates, skip_actor_updates, s, batch, k_actor)
-        return (target_update(s), pending), (record, {**info, **actor_info})
+        s, q_info = update_q(s, batch, k_q)
+        due = step_index % config.policy_frequency == config.policy_frequency - 1
+        s, policy_info = jax.lax.cond(due, policy_update, skip_policy_update, s, batch, k_policy)
+        return (update_targets(s), pending), (record, {**q_info, **policy_info})
 
     def init(key, hyper: SACHyper):
-        dtype = jnp.zeros(()).dtype
-        hyper = jax.tree.map(lambda x: jnp.asarray(x, dtype), hyper)
+        chex.assert_shape(jax.random.key_data(key), (2,),
+                          custom_message="one PRNG key per model; vmap train over keys")
+        hyper = jax.tree.map(lambda x: jnp.asarray(x, jnp.zeros(()).dtype), hyper)
         k_params, k_env, k_random, k_state = jax.random.split(key, 4)
-        params = init_params(k_params, config)
-        log_alpha = jnp.log(hyper.initial_alpha)
-        opts = optimizers(hyper)
-        obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(
-            jax.random.split(k_env, n_envs), env_params)
-        example = {"obs": obs[0], "action": jnp.zeros((ACTION_SIZE,), dtype),
-                   "reward": jnp.zeros((), dtype), "next_obs": obs[0],
-                   "terminated": jnp.asarray(False), "ended": jnp.asarray(False)}
-        s = SACState(params=params, log_alpha=log_alpha,
-                     opt_states={"actor": opts["actor"].init(params["actor"]),
-                                 "q": opts["q"].init(params["q"]),
-                                 "alpha": opts["alpha"].init(log_alpha)},
-                     env_state=env_state, obs=obs, normalizer=RewardNormalizer.create(n_envs),
-                     episodes=EpisodeStats.create(n_envs),
-                     buffer=ReplayBuffer.create(example, config.buffer_size), key=k_state,
-                     hyper=hyper)
+        s = initial_state(config, env, env_params, hyper, k_params, k_env, k_state)
+        untrained = periodic_eval(s.params["actor"])
         s, _ = jax.lax.scan(random_step, s, jax.random.split(k_random, config.random_steps))
-        return s, periodic_eval(params["actor"])
+        return s, untrained
 
     def update(s: SACState, index):
         key, k_block = jax.random.split(s.key)
@@ -337,3 +394,13 @@ def make_trainer(config: SACConfig, env_params: EnvParams, env: AttitudeEnv = At
 def make_train(config: SACConfig, env_params: EnvParams):
     """``train(key, hyper=None) -> {"policy_params", "metrics", "eval_untrained"}``."""
     return train_from(make_trainer(config, env_params))
+
+
+AVP_CLIPS = (0.25, 0.25, 0.5)  # the paper's AVP reward clips for SAC (c_phi, c_theta, c_delta)
+
+registry.register(registry.Algorithm(
+    name="sac", config_type=SACConfig, make_trainer=make_trainer,
+    policy=lambda config: POLICY,
+    variants={"base": registry.BASE, "caps": registry.caps("caps_lambda"),
+              "avp": registry.avp(AVP_CLIPS)},
+    wind_variant="caps", description="SAC as the paper's CleanRL code ran it"))

@@ -1,17 +1,28 @@
 """TD-MPC2 (Hansen et al., ICLR 2024) in pure JAX: world model, MPPI planner, losses, training.
 
 The whole loop (environment, on-device replay, planning, updates) runs inside compiled
-``lax`` loops; ``jax.jit(jax.vmap(make_train(config, env_params)))(keys)`` trains seeds at once.
+``lax`` loops. ``make_trainer(config, env_params)`` is a `x8jax.agents.common.Trainer`:
+``common.run_training(trainer, keys)`` trains seeds vmapped with progress lines and resume, and
+``jax.jit(jax.vmap(make_train(config, env_params)))(keys)`` is the same as one program.
 """
 
-from x8jax.agents.tdmpc2.config import (PRESETS, VARIANTS, TDMPC2Config, get_config,
-                                        train_params_for)
-from x8jax.agents.tdmpc2.planner import plan, planner_policy, prior_policy
-from x8jax.agents.tdmpc2.train import (Phases, ReplayBuffer, TrainState, compiled_phases,
-                                       make_phases, make_train, train_seeds)
+from x8jax.agents import registry
+from x8jax.agents.tdmpc2.config import TDMPC2Config
+from x8jax.agents.tdmpc2.planner import (plan, planner_policy, prior_nominal_metrics,
+                                         prior_policy)
+from x8jax.agents.tdmpc2.train import TrainState, make_train, make_trainer
 from x8jax.agents.tdmpc2.world_model import init_params, model_functions
 
-__all__ = ["PRESETS", "VARIANTS", "TDMPC2Config", "get_config", "train_params_for", "plan",
-           "planner_policy", "prior_policy", "Phases", "ReplayBuffer", "TrainState",
-           "compiled_phases", "make_phases", "make_train", "train_seeds", "init_params",
-           "model_functions"]
+AVP_CLIPS = (0.25, 0.25, 0.5)  # the paper's AVP reward clips for TD-MPC (c_phi, c_theta, c_delta)
+
+__all__ = ["AVP_CLIPS", "TDMPC2Config", "plan",
+           "planner_policy", "prior_nominal_metrics", "prior_policy", "TrainState",
+           "make_train", "make_trainer", "init_params", "model_functions"]
+
+registry.register(registry.Algorithm(
+    name="tdmpc2", config_type=TDMPC2Config, make_trainer=make_trainer, policy=planner_policy,
+    variants={"base": registry.BASE, "avp": registry.avp(AVP_CLIPS),
+              "caps": registry.caps("caps_coef")},
+    table_variants=("base", "avp"), wind_variant="avp",
+    evaluation_extras=prior_nominal_metrics,
+    description="TD-MPC2 with MPPI planning over its learned latent model"))

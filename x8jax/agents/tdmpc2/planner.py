@@ -20,7 +20,9 @@ import jax.numpy as jnp
 from x8jax.agents.tdmpc2.config import TDMPC2Config
 from x8jax.agents.tdmpc2.world_model import ModelFunctions, encode, model_functions, policy_prior
 from x8jax.env import ACTION_SIZE
+from x8jax.evaluate import evaluate_policy
 from x8jax.policies import Policy
+from x8jax.scenarios import make_params
 
 
 def sequence_values(config: TDMPC2Config, model: ModelFunctions, params, z, actions, key):
@@ -111,3 +113,13 @@ def prior_policy(config: TDMPC2Config) -> Policy:
         return policy_prior(config, params["policy"], z, key).mean_action, policy_state
 
     return Policy(init=lambda key: (), act=act)
+
+
+def prior_nominal_metrics(config: TDMPC2Config, params_batch) -> dict:
+    """The policy prior flown alone on the no-wind easy and medium targets: its RMSE and
+    actuation fluctuation, the mean of the two sets (what CAPS acts on; the planner is
+    evaluated as the policy itself)."""
+    runs = [evaluate_policy(prior_policy(config), params_batch, make_params("nominal"), refs)
+            for refs in ("easy", "medium")]
+    return {"prior_nominal_rmse": sum(m["rmse"] for m in runs) / 2,
+            "prior_nominal_fluct": sum(m["fluct"] for m in runs) / 2}
