@@ -18,7 +18,8 @@ BAND_DEG = 5.0
 def wind_bars(records: list, scenario: str, path: str, label: str = "",
               error_key: str = "rmse_sem", error_label: str = "SEM") -> bool:
     """Avg RMSE per controller and wind level, easy and medium panels, error bars from each
-    record's ``error_key`` (named ``error_label`` in the title); False if no records."""
+    record's ``error_key`` (named ``error_label`` in the title), or where a record has none
+    (a single seed: the PID) its spread over evaluation key sets; False if no records."""
     rows = [r for r in records if r["scenario"] == scenario]
     if not rows:
         return False
@@ -31,8 +32,8 @@ def wind_bars(records: list, scenario: str, path: str, label: str = "",
                         and (r["controller"], r["variant"]) == (controller, variant)}
             x = np.arange(len(LEVELS)) + (i - (len(controllers) - 1) / 2) * width
             means = [by_level[lv]["rmse"] if lv in by_level else np.nan for lv in LEVELS]
-            errors = [(by_level[lv].get(error_key) or 0.0) if lv in by_level else 0.0
-                      for lv in LEVELS]
+            errors = [(by_level[lv].get(error_key) or by_level[lv].get("rmse_spread") or 0.0)
+                      if lv in by_level else 0.0 for lv in LEVELS]
             ax.bar(x, means, width, yerr=errors, capsize=3, label=f"{controller} ({variant})")
             papers = [by_level[lv].get("paper_rmse", np.nan) if lv in by_level else np.nan
                       for lv in LEVELS]
@@ -43,8 +44,8 @@ def wind_bars(records: list, scenario: str, path: str, label: str = "",
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel("avg RMSE [rad]")
     axes[1].legend(fontsize=8)
-    fig.suptitle(f"{scenario}: avg RMSE by wind level (bars ours ± {error_label}, dashes paper)"
-                 f"{label}")
+    fig.suptitle(f"{scenario}: avg RMSE by wind level (bars ours ± {error_label}; one seed: "
+                 f"± std over key sets; dashes paper){label}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -10,6 +10,9 @@ its CAPS variant). The PID flies beside them on the same settings.
 A wind setting is flown once per evaluation key set (key set i is ``jax.random.PRNGKey(i)``, so
 key set 0 is the sweeps' key) and summarised by the mean, the spread (standard deviation over key
 sets) and the per-key values; no-wind settings draw nothing random and fly key set 0 only. Each
+wind setting is also flown with the paper's own evaluation randomness (`REPLAY`: its seeds,
+directions and JSBSim turbulence stream, the filter state carried across episodes and levels,
+`validation.paper_replay`), recorded as ``replay_rmse`` beside the key sets' mean. Each
 evaluation is a record of ``DIR/evaluations.json``, keyed by `EVALUATION_KEY` and written
 atomically as soon as it is flown, so a killed run loses nothing and a rerun skips what is
 done; ``summary.json``/``.csv``/``.md``, ``report.md`` and the figures are rebuilt from them.
@@ -26,14 +29,14 @@ import numpy as np
 
 from experiments.controllers import get_controller, obtain
 from experiments.paper_values import WIND_VARIANT, paper_value
-from experiments.runner import (load_records, log, save_records, save_trajectories,
-                                write_figures, write_json_atomic)
+from experiments.runner import (combine_key_sets, load_records, log, save_records,
+                                save_trajectories, write_figures, write_json_atomic)
 from experiments.sweeps import NO_WIND_EVALS, WIND_EVALS, Run
 from experiments.tables import CSV_KEYS, fmt, no_wind_tables, wind_table, write_report
 from x8jax import LEVELS, REFERENCE_SETS, evaluate_policy, make_params
 from x8jax.agents.paper_checkpoints import (ALGORITHMS, LAYOUT, SOURCE, available,
                                             load_paper_agents)
-from x8jax.evaluate import seed_statistics
+from validation.paper_replay import replay
 
 DEFAULT_OUT = "results/paper-agents"
 MODELS_SUBPATH = Path("shared") / "paper-models"
@@ -43,9 +46,10 @@ PROTOCOL = {**{variant: ("nominal", NO_WIND_EVALS) for variant in ("base", "caps
             "turbulence": ("turbulence_mix", WIND_EVALS["turbulence"]),
             "gusts": ("gusts_mix", WIND_EVALS["gusts"])}
 EVALUATION_KEY = ("controller", "variant", "scenario", "level", "refs", "key_set")
+REPLAY = "replay"  # the key_set of an evaluation flown with the paper's own randomness
 SETTING_KEY = EVALUATION_KEY[:-1]
 SUMMARY_CSV_KEYS = CSV_KEYS + ("source", "paper_variant", "n_key_sets", "rmse_spread",
-                               "rmse_rel_error")
+                               "rmse_rel_error", "replay_rmse", "replay_rel_error")
 # The settings each scenario's mean signed error is taken over: (levels, reference sets).
 ERROR_SETTINGS = {"nominal": (("off",), ("easy", "medium", "hard")),
                   **{s: (("light", "moderate", "severe"), ("easy", "medium"))
@@ -110,9 +114,23 @@ def plan(found: dict, algos=None, variants=None, refs=None, levels=None) -> list
     return runs + [Run("pid", "base", "nominal", tuple(e for e in every if e in flown))]
 
 
-def key_sets_for(scenario: str, key_sets: int) -> range:
-    """Evaluation key sets of a scenario: one without wind (nothing random), else ``key_sets``."""
-    return range(1 if scenario == "nominal" else key_sets)
+def key_sets_for(scenario: str, key_sets: int) -> list:
+    """Evaluation key sets of a scenario: one without wind (nothing random), else ``key_sets``
+    and the replay of the paper's own randomness."""
+    return [0] if scenario == "nominal" else list(range(key_sets)) + [REPLAY]
+
+
+def evaluate(policy, params, e, key_set, replays: dict) -> dict:
+    """Protocol metrics of setting ``e`` under ``key_set``: a random key, or the paper's
+    replayed randomness (one replay flies every level of a scenario and reference set in the
+    paper's order; ``replays`` keeps it for the other levels)."""
+    if key_set != REPLAY:
+        return evaluate_policy(policy, params, make_params(e.scenario, e.level), e.refs,
+                               key=jax.random.PRNGKey(key_set))
+    if (e.scenario, e.refs) not in replays:
+        replays[(e.scenario, e.refs)] = replay(policy, params, e.scenario, e.refs,
+                                               jax.random.PRNGKey(0))
+    return {k: v for k, v in replays[(e.scenario, e.refs)][e.level].items() if k != "raw"}
 
 
 def agents(run: Run, models_dir: Path) -> tuple:
@@ -131,27 +149,22 @@ def agents(run: Run, models_dir: Path) -> tuple:
 
 
 def setting_summary(evaluations: list) -> dict:
-    """One setting's record from its key sets' evaluations: mean over key sets (per seed, then
-    mean and SEM over seeds), spread over key sets, per-key values, the paper's value and our
-    signed relative error against it."""
-    evaluations = sorted(evaluations, key=lambda r: r["key_set"])
+    """One setting's record from its key sets' evaluations (`combine_key_sets`) and its replay
+    of the paper's randomness, with the paper's value and our signed errors against it."""
+    replayed = [r for r in evaluations if r["key_set"] == REPLAY]
+    evaluations = sorted((r for r in evaluations if r["key_set"] != REPLAY),
+                         key=lambda r: r["key_set"])
     first = evaluations[0]
-    metrics = [r["metrics"] for r in evaluations]
-    per_key = [m["rmse"] for m in metrics]
     record = {k: v for k, v in first.items() if k not in ("key_set", "metrics")}
-    record.update(seed_statistics({name: np.mean([m[f"{name}_per_seed"] for m in metrics], 0)
-                                   for name in ("rmse", "fluct")}))
-    record.update(
-        roll_rmse=float(np.mean([m["roll_rmse"] for m in metrics])),
-        pitch_rmse=float(np.mean([m["pitch_rmse"] for m in metrics])),
-        n_out_of_bounds=int(sum(m["n_out_of_bounds"] for m in metrics)),
-        key_sets=[r["key_set"] for r in evaluations], n_key_sets=len(evaluations),
-        rmse_per_key=per_key,
-        rmse_spread=float(np.std(per_key, ddof=1)) if len(per_key) > 1 else None,
-        **paper_value(first["controller"], first["paper_variant"], first["scenario"],
-                      first["level"], first["refs"]))
+    record.update(combine_key_sets([r["metrics"] for r in evaluations]),
+                  key_sets=[r["key_set"] for r in evaluations],
+                  replay_rmse=replayed[0]["metrics"]["rmse"] if replayed else None,
+                  **paper_value(first["controller"], first["paper_variant"], first["scenario"],
+                                first["level"], first["refs"]))
     paper = record.get("paper_rmse")
-    record["rmse_rel_error"] = None if paper is None else (record["rmse"] - paper) / paper
+    relative = lambda value: None if paper is None or value is None else (value - paper) / paper
+    record.update(rmse_rel_error=relative(record["rmse"]),
+                  replay_rel_error=relative(record["replay_rmse"]))
     return record
 
 
@@ -171,37 +184,42 @@ def comparison_table(records: list) -> str:
     """Every setting: ours (mean over key sets) ± spread and ± SEM, the paper's, signed error."""
     lines = ["### Ours beside the paper", "",
              "| controller | variant | source | scenario | level | refs | seeds | key sets | "
-             f"avg RMSE | ± {SPREAD_LABEL} | ± SEM (seeds) | paper | signed error |",
-             "|" + "---|" * 13]
+             f"avg RMSE | ± {SPREAD_LABEL} | ± SEM (seeds) | paper | signed error | replayed | "
+             "signed error |", "|" + "---|" * 15]
     for r in records:
         lines.append(f"| {r['controller']} | {r['variant']} | {r['source']} | {r['scenario']} | "
                      f"{r['level']} | {r['refs']} | {r['n_seeds']} | {r['n_key_sets']} | "
                      f"{fmt(r['rmse'])} | {fmt(r['rmse_spread'])} | {fmt(r['rmse_sem'])} | "
-                     f"{fmt(r.get('paper_rmse'))} | {signed_percent(r['rmse_rel_error'])} |")
+                     f"{fmt(r.get('paper_rmse'))} | {signed_percent(r['rmse_rel_error'])} | "
+                     f"{fmt(r.get('replay_rmse'))} | {signed_percent(r.get('replay_rel_error'))} |")
     return "\n".join(lines)
 
 
 def error_summary(records: list) -> str:
     """Per (controller, variant, scenario): the mean and the largest signed error against the
     paper over `ERROR_SETTINGS` (no wind: easy/medium/hard; wind: light/moderate/severe x
-    easy/medium), and how many of those settings were flown."""
+    easy/medium), of the key sets' mean and of the replay, and how many settings were flown."""
     groups = {}
     for r in records:
         levels, refs = ERROR_SETTINGS[r["scenario"]]
         if r["rmse_rel_error"] is not None and r["level"] in levels and r["refs"] in refs:
-            groups.setdefault((r["controller"], r["variant"], r["scenario"]), []).append(
-                r["rmse_rel_error"])
+            groups.setdefault((r["controller"], r["variant"], r["scenario"]), []).append(r)
     if not groups:
         return ""
     lines = ["### Signed error against the paper", "",
              "| controller | variant | scenario | over | settings flown | mean signed error | "
-             "largest |error| |", "|" + "---|" * 7]
-    for (controller, variant, scenario), errors in groups.items():
+             "largest |error| | replayed: mean signed error | largest |error| |",
+             "|" + "---|" * 9]
+    for (controller, variant, scenario), rows in groups.items():
         levels, refs = ERROR_SETTINGS[scenario]
         over = "/".join(refs) if scenario == "nominal" else f"{'/'.join(levels)} x {'/'.join(refs)}"
-        lines.append(f"| {controller} | {variant} | {scenario} | {over} | {len(errors)} of "
-                     f"{len(levels) * len(refs)} | {signed_percent(np.mean(errors))} | "
-                     f"{100 * max(map(abs, errors)):.2f} % |")
+        cells = []
+        for name in ("rmse_rel_error", "replay_rel_error"):
+            errors = [r[name] for r in rows if r.get(name) is not None]
+            cells += ([signed_percent(np.mean(errors)), f"{100 * max(map(abs, errors)):.2f} %"]
+                      if errors else ["-", "-"])
+        lines.append(f"| {controller} | {variant} | {scenario} | {over} | {len(rows)} of "
+                     f"{len(levels) * len(refs)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -210,7 +228,10 @@ HEADING = ("Report: the paper's agents in x8jax\n\n"
            f"{SOURCE}) flown in x8jax on the paper's protocol, with x8jax's PID beside them. "
            "Wind settings are flown once per evaluation key set (key set i = PRNGKey(i)); ours "
            f"is their mean, ± {SPREAD_LABEL} their standard deviation, ± SEM the standard error "
-           "over the trained seeds of the key-set mean. The wind-trained checkpoints "
+           "over the trained seeds of the key-set mean. Replayed = flown with the paper's own "
+           "evaluation randomness (its reset seeds, numpy wind and gust directions and JSBSim's "
+           "turbulence stream, filters carried across episodes and levels; "
+           "`validation/paper_replay.py`). The wind-trained checkpoints "
            "(variants turbulence, gusts) are compared with the paper's wind rows, which are "
            "its CAPS agents; signed error = (ours - paper) / paper.")
 
@@ -256,10 +277,10 @@ def run_paper_agents(models=None, out_dir: str = DEFAULT_OUT, key_sets: int = 4,
             log(f"  {run.controller}/{run.variant}: all done, skipped")
             continue
         policy, params, fields = agents(run, models_dir)
+        replays = {}
         for e, k in todo:
             t0 = time.time()
-            metrics = evaluate_policy(policy, params, make_params(e.scenario, e.level), e.refs,
-                                      key=jax.random.PRNGKey(k))
+            metrics = evaluate(policy, params, e, k, replays)
             evaluations.append({"controller": run.controller, "variant": run.variant,
                                 "train_scenario": run.train_scenario, **vars(e), "key_set": k,
                                 **fields, "metrics": metrics})
@@ -270,7 +291,7 @@ def run_paper_agents(models=None, out_dir: str = DEFAULT_OUT, key_sets: int = 4,
             paper = paper_value(run.controller, fields["paper_variant"], e.scenario, e.level,
                                 e.refs).get("paper_rmse")
             log(f"  [{finished}/{total}] {run.controller}/{run.variant} {e.scenario} {e.level} "
-                f"{e.refs} key set {k}: rmse {metrics['rmse']:.4f} (paper {fmt(paper)}) "
+                f"{e.refs} {'replay' if k == REPLAY else f'key set {k}'}: rmse {metrics['rmse']:.4f} (paper {fmt(paper)}) "
                 f"({time.time() - t0:.1f} s, {time.time() - start:.0f} s elapsed)")
         save_trajectories(out_dir, run, policy, params, 0)
         write_outputs(out_dir, summarize(evaluations))

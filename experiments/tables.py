@@ -141,7 +141,7 @@ def wind_table(records: list, scenario: str) -> str:
         cells = []
         for i, level in enumerate(LEVELS):
             r = find(rows, controller=controller, variant=variant, refs=refs, level=level)
-            ours = fmt_mean_sem(r["rmse"], r.get("rmse_sem")) if r else "-"
+            ours = fmt_mean_sem(r["rmse"], r.get("rmse_sem") or r.get("rmse_spread")) if r else "-"
             theirs = r.get("paper_rmse") if r else None  # as recorded, else the paper's row
             if theirs is None and WIND_VARIANT.get(controller) == variant:
                 theirs = paper.get(controller, {}).get(refs, (None,) * 4)[i]
@@ -152,7 +152,9 @@ def wind_table(records: list, scenario: str) -> str:
 
 INTRO = ("Avg RMSE = (roll RMSE + pitch RMSE) / 2 [rad] over 25 episodes x 2000 steps per row; "
          "fluctuation = mean |surface change| per step [rad], mean of aileron and elevator; ± is "
-         "the standard error over trained seeds, CI a bootstrap 95 % interval of the seed mean; "
+         "the standard error over trained seeds (for a single seed, as the PID's, under wind: "
+         "the standard deviation over evaluation key sets, each mean over all key sets), CI a "
+         "bootstrap 95 % interval of the seed mean; "
          "OOB = episodes that left the state bounds (counted, their steps up to the exit "
          "included).")
 

@@ -31,7 +31,7 @@ def test_one_variant_and_the_pid_fly_and_a_rerun_skips(tmp_path, capsys):
             "--variants", "base,turbulence", "--refs", "easy", "--levels", "light",
             "--key-sets", "2"]
     assert main(argv) == 0
-    assert "[6/6] pid/base turbulence light easy key set 1" in capsys.readouterr().out
+    assert "[8/8] pid/base turbulence light easy replay" in capsys.readouterr().out
     records = json.loads((out / "summary.json").read_text())
     settings = {(r["controller"], r["variant"], r["scenario"], r["level"], r["refs"]): r
                 for r in records}
@@ -48,14 +48,18 @@ def test_one_variant_and_the_pid_fly_and_a_rerun_skips(tmp_path, capsys):
     assert wind["n_key_sets"] == 2 and len(wind["rmse_per_key"]) == 2
     assert wind["rmse"] == pytest.approx(sum(wind["rmse_per_key"]) / 2)
     assert wind["rmse_spread"] > 0 and wind["n_seeds"] == 5
+    # The paper's own randomness replayed: its Figure 4 value within 3 % (random keys: ~2 %
+    # apart from each other at this level, up to 17 % from the paper at severe).
+    assert abs(wind["replay_rel_error"]) < 0.03 and wind["replay_rmse"] != wind["rmse"]
+    assert base["replay_rmse"] is None  # no wind: nothing random to replay
     pid = settings[("pid", "base", "turbulence", "light", "easy")]
     assert pid["source"] == "x8jax" and pid["paper_rmse"] == 0.0324
-    assert len(json.loads((out / "evaluations.json").read_text())) == 6
+    assert len(json.loads((out / "evaluations.json").read_text())) == 8
     report = (out / "report.md").read_text()
     assert "Signed error against the paper" in report
     assert "| ppo | turbulence | turbulence |" in report
     assert "0.0348" in report and "turbulence_bars.png" in report
-    assert (out / "summary.csv").read_text().splitlines()[0].endswith("rmse_rel_error")
+    assert (out / "summary.csv").read_text().splitlines()[0].endswith("replay_rel_error")
     assert "0.0313" in (out / "summary.md").read_text()
     assert (out / "figures" / "turbulence_bars.png").stat().st_size > 10_000
 
