@@ -196,6 +196,12 @@ def comparison_table(records: list) -> str:
 
 
 def error_summary(records: list) -> str:
+    """`error_table` under its heading ("" if no record has a paper value)."""
+    table = error_table(records)
+    return f"### Signed error against the paper\n\n{table}" if table else ""
+
+
+def error_table(records: list) -> str:
     """Per (controller, variant, scenario): the mean and the largest signed error against the
     paper over `ERROR_SETTINGS` (no wind: easy/medium/hard; wind: light/moderate/severe x
     easy/medium), of the key sets' mean and of the replay, and how many settings were flown."""
@@ -206,8 +212,7 @@ def error_summary(records: list) -> str:
             groups.setdefault((r["controller"], r["variant"], r["scenario"]), []).append(r)
     if not groups:
         return ""
-    lines = ["### Signed error against the paper", "",
-             "| controller | variant | scenario | over | settings flown | mean signed error | "
+    lines = ["| controller | variant | scenario | over | settings flown | mean signed error | "
              "largest |error| | replayed: mean signed error | largest |error| |",
              "|" + "---|" * 9]
     for (controller, variant, scenario), rows in groups.items():

@@ -138,6 +138,7 @@ def test_quick_run_writes_report_metrics_and_figures(quick_run):
     assert metrics["speed"]["jsbsim_env_like_steps_per_s"] > 0
     report = (out / "report.md").read_text()
     assert "All thresholds hold" in report and "Why `wgs84` differs" in report
+    assert "## The paper's agents in x8jax" in report
     names = {r["name"] for r in rows}
     for name in names:
         assert name in report
@@ -160,6 +161,16 @@ def test_quick_run_compares_the_stationary_start_with_developed_jsbsim(quick_run
             tolerance = 3.0 * np.hypot(ours["rms_se"], jsb["rms_se"])
             assert abs(ours["rms"] - jsb["rms"]) <= tolerance, (channel, ours, jsb)
     assert "Stationary start against developed turbulence" in (out / "report.md").read_text()
+
+
+def test_report_summarises_the_paper_agents_run_when_there_is_one(tmp_path):
+    from validation.report import paper_agents_section
+    assert "Not run yet" in "\n".join(paper_agents_section(tmp_path / "none"))
+    record = {"controller": "ppo", "variant": "gusts", "scenario": "gusts", "level": "severe",
+              "refs": "easy", "rmse_rel_error": -0.16, "replay_rel_error": -0.001}
+    (tmp_path / "summary.json").write_text(json.dumps([record]))
+    text = "\n".join(paper_agents_section(tmp_path))
+    assert "| ppo | gusts | gusts |" in text and "-16.00 %" in text and "-0.10 %" in text
 
 
 def test_scenarios_cover_every_kind_level_and_variant():

@@ -29,6 +29,9 @@ def main(argv=None) -> int:
                                      description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="results/validation", help="output directory")
     parser.add_argument("--quick", action="store_true", help="a subset, small ensembles")
+    parser.add_argument("--paper-agents", default="results/paper-agents",
+                        help="output of `python -m experiments paper-agents` to summarise in the "
+                             "report's section on the paper's agents (skipped if absent)")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     jsbsim_seeds, jax_episodes = (16, 64) if args.quick else (64, 256)
@@ -63,7 +66,7 @@ def main(argv=None) -> int:
     context = {"command": "python -m validation" + (" --quick" if args.quick else ""),
                "machine": figures["machine"], "jsbsim": jsbsim.__version__,
                "jax": jax.__version__, "elapsed": time.perf_counter() - t0,
-               "effective_gravity": gravity}
+               "effective_gravity": gravity, "paper_agents": args.paper_agents}
     path = report.write_report(Path(args.out), results, figures, context)
     failures = report.threshold_failures(results)
     print(f"report: {path} ({time.perf_counter() - t0:.0f} s)")

@@ -203,6 +203,27 @@ def developed_section(stats) -> list[str]:
                 "acf JSBSim developed"], rows), ""]
 
 
+def paper_agents_section(folder) -> list[str]:
+    """The paper's own trained agents flown in x8jax (`python -m experiments paper-agents`):
+    its signed errors against the paper, from the records in ``folder`` if they exist."""
+    from experiments.paper_agents import error_table
+    path = Path(folder) / "summary.json"
+    lines = ["## The paper's agents in x8jax", ""]
+    if not path.exists():
+        return lines + [f"Not run yet: `python -m experiments paper-agents --out {folder}` flies "
+                        "the paper's published PPO and SAC checkpoints and the PID on the "
+                        "paper's protocol; this section then summarises it.", ""]
+    records = json.loads(path.read_text())
+    return lines + [
+        f"From `{path}` ({len(records)} settings; the full tables are in its `report.md`). The "
+        "paper's published PPO and SAC checkpoints, read without torch, flown in x8jax on the "
+        "paper's protocol, with x8jax's PID beside them: mean signed error against the paper's "
+        "Tables 5 and 6 (no wind) and Figures 4 and 5 (wind), with random evaluation keys and "
+        "with the paper's own evaluation randomness replayed (its seeds, directions and "
+        "JSBSim turbulence stream, the filter state carried across episodes).", "",
+        error_table(records) or "(no setting with a paper value)", ""]
+
+
 def write_report(out: Path, results: list, speed: dict | None, context: dict) -> Path:
     """Figures, report.md and metrics.json in ``out``; returns the report's path."""
     out.mkdir(parents=True, exist_ok=True)
@@ -271,6 +292,7 @@ def write_report(out: Path, results: list, speed: dict | None, context: dict) ->
                           "RMS Dryden [m/s]", "acf x8jax", "acf JSBSim", "acf Dryden"],
                          stats_rows(stats)), ""]
     lines += developed_section(stats)
+    lines += paper_agents_section(context.get("paper_agents", "results/paper-agents"))
     lines += speed_section(speed)
     lines += [
         "## What had to match, and what was found", "",

@@ -1,9 +1,16 @@
-"""Model-free agents in pure JAX: PPO and SAC (with CAPS), each ``make_train(config, env_params)
--> train(key, hyper=None)``, trained for all seeds at once with ``jax.jit(jax.vmap(train))``.
+"""The learning agents in pure JAX, each trained for all seeds at once in one compiled program.
 
-Modules: `ppo`, `sac`; shared pieces in `networks`, `normalization`, `replay`, `common`;
-`checkpoint` saves and loads trained policies (PPO, SAC, TD-MPC2) with their config; `resume`
-saves training progress between chunks so an interrupted run resumes with the same bits;
-`paper_checkpoints` turns the paper's published PyTorch agents into PPO and SAC policy
-parameters, read without torch by `torch_checkpoint`'s restricted unpickler.
+Every algorithm is one module that registers itself in `registry` (its config type and presets,
+its variants, ``make_trainer(config, env_params) -> common.Trainer`` and the `Policy` its
+trained parameters fly): `ppo`, `sac` and the package `tdmpc2`. `common.run_training` trains any
+`Trainer` from a chunked host loop with progress lines and resume (`resume`); ``common.train_from``
+makes it one program for ``jax.jit(jax.vmap(train))``. Shared pieces: `networks` (MLPs,
+Gaussians), `normalization` (gymnasium-style reward normalisation), `replay` (the on-device ring,
+transitions or sequences). `checkpoint` saves and loads trained policies with their config for
+any registered algorithm. `paper_checkpoints` turns the paper's published PyTorch agents into PPO
+and SAC policy parameters, read without torch by `torch_checkpoint`'s restricted unpickler.
+
+To add an algorithm: write one module with a config (`common.PresetConfig`), a trainer factory
+and a `Policy`, and end it with ``registry.register(registry.Algorithm(...))``; the sweeps,
+checkpoints and reports pick it up (``tests/test_registry.py`` does it in a test file alone).
 """
