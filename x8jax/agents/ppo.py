@@ -311,7 +311,5 @@ AVP_CLIPS = (0.45, 0.45, 0.1)  # the paper's AVP reward clips for PPO (c_phi, c_
 
 registry.register(registry.Algorithm(
     name="ppo", config_type=PPOConfig, make_trainer=make_trainer,
-    policy=lambda config: POLICY,
-    variants={"base": registry.BASE, "caps": registry.caps("caps_lambda"),
-              "avp": registry.avp(AVP_CLIPS)},
+    policy=lambda config: POLICY, variants=registry.paper_variants("caps_lambda", AVP_CLIPS),
     wind_variant="caps", description="PPO as the paper's CleanRL code ran it"))

@@ -61,6 +61,12 @@ def avp(clips: tuple) -> Variant:
     return Variant(reward_clips=tuple(clips), description=f"AVP reward, clips {tuple(clips)}")
 
 
+def paper_variants(caps_setting: str, avp_clips: tuple) -> dict:
+    """The paper's three variants of an agent: base, CAPS on ``caps_setting`` and AVP with the
+    agent's ``avp_clips``."""
+    return {"base": BASE, "caps": caps(caps_setting), "avp": avp(avp_clips)}
+
+
 @dataclasses.dataclass(frozen=True)
 class Algorithm:
     name: str

@@ -400,7 +400,5 @@ AVP_CLIPS = (0.25, 0.25, 0.5)  # the paper's AVP reward clips for SAC (c_phi, c_
 
 registry.register(registry.Algorithm(
     name="sac", config_type=SACConfig, make_trainer=make_trainer,
-    policy=lambda config: POLICY,
-    variants={"base": registry.BASE, "caps": registry.caps("caps_lambda"),
-              "avp": registry.avp(AVP_CLIPS)},
+    policy=lambda config: POLICY, variants=registry.paper_variants("caps_lambda", AVP_CLIPS),
     wind_variant="caps", description="SAC as the paper's CleanRL code ran it"))

@@ -21,8 +21,7 @@ __all__ = ["AVP_CLIPS", "TDMPC2Config", "plan",
 
 registry.register(registry.Algorithm(
     name="tdmpc2", config_type=TDMPC2Config, make_trainer=make_trainer, policy=planner_policy,
-    variants={"base": registry.BASE, "avp": registry.avp(AVP_CLIPS),
-              "caps": registry.caps("caps_coef")},
+    variants=registry.paper_variants("caps_coef", AVP_CLIPS),
     table_variants=("base", "avp"), wind_variant="avp",
     evaluation_extras=prior_nominal_metrics,
     description="TD-MPC2 with MPPI planning over its learned latent model"))
