@@ -144,3 +144,30 @@ def test_make_params_errors_name_what_exists():
         make_params("gusts", "light", gust_speed=3.0)
     with pytest.raises(ValueError, match="draws its level"):
         make_params("gusts_mix", "light")
+
+
+def test_a_nonfinite_action_truncates_without_poisoning_the_airframe():
+    env, params = AttitudeEnv(), make_params("turbulence", "moderate")
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    _, state, _, _, _, _ = env.step_env(jax.random.PRNGKey(1), state, jnp.array([0.3, -0.2]),
+                                        params)
+    obs, after, reward, _, truncated, info = env.step_env(
+        jax.random.PRNGKey(2), state, jnp.array([jnp.nan, 0.1]), params)
+    assert bool(truncated) and bool(info["out_of_bounds"]) and bool(info["nonfinite_action"])
+    np.testing.assert_array_equal(np.asarray(after.last_action), np.asarray(state.last_action))
+    assert float(state.last_action[0]) == pytest.approx(0.3)  # the action before is held
+    assert np.all(np.isfinite(np.asarray(obs))) and np.isfinite(float(reward))
+    leaves = jax.tree.leaves(after.sim)
+    assert all(np.all(np.isfinite(np.asarray(x))) for x in leaves)
+    _, _, _, _, fine, info = env.step_env(jax.random.PRNGKey(3), after, jnp.zeros(2), params)
+    assert not bool(info["nonfinite_action"]) and not bool(fine)
+
+
+def test_bad_actions_and_settings_are_clear_errors():
+    env, params = AttitudeEnv(), make_params("nominal")
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    with pytest.raises(ValueError, match=r"shape \(2,\).*got \(3,\)"):
+        env.step_env(jax.random.PRNGKey(1), state, jnp.zeros(3), params)
+    for name, value in (("initial_airspeed", -5.0), ("dt", 0.0), ("max_steps", 0)):
+        with pytest.raises(ValueError, match=f"{name} must be positive, got {value}"):
+            make_params("nominal", **{name: value})

@@ -255,10 +255,17 @@ class AttitudeEnv:
         """One step without auto-reset: (obs, state, reward, terminated, truncated, info).
 
         ``normals`` (4,): the frame's turbulence normals (n_u, n_v, n_w, n_p), e.g. JSBSim's
-        own stream; None draws them from ``key``.
+        own stream; None draws them from ``key``. An action with a non-finite entry is not
+        flown: the surfaces hold the last action, the step is truncated as out of bounds and
+        ``info["nonfinite_action"]`` says why, so NaN never reaches the actuator filters.
         """
         check_switches(params)
-        action = jnp.clip(jnp.asarray(action, state.last_action.dtype), -1.0, 1.0)
+        if jnp.shape(action) != (ACTION_SIZE,):
+            raise ValueError(f"action must have shape ({ACTION_SIZE},) (aileron, elevator), got "
+                             f"{jnp.shape(action)}; vmap step over a batch of environments")
+        action = jnp.asarray(action, state.last_action.dtype)
+        finite = jnp.all(jnp.isfinite(action))
+        action = jnp.where(finite, jnp.clip(action, -1.0, 1.0), state.last_action)
         gust_index = gust_trigger(state.time_step, params.wind.gust_steps)
         throttle, airspeed_integral = airspeed_throttle(params, state.sim.air.airspeed,
                                                         state.airspeed_integral)
@@ -274,9 +281,10 @@ class AttitudeEnv:
                                   airspeed_integral=airspeed_integral)
         reward = self.reward(new_state, action, params)
         new_state = new_state.replace(last_action=action)
-        out_of_bounds = self.out_of_bounds(new_state, params)
+        out_of_bounds = self.out_of_bounds(new_state, params) | ~finite
         truncated = (new_state.time_step >= params.max_steps) | out_of_bounds
-        info = {"surfaces": sim.actuators.surfaces, "out_of_bounds": out_of_bounds}
+        info = {"surfaces": sim.actuators.surfaces, "out_of_bounds": out_of_bounds,
+                "nonfinite_action": ~finite}
         return self.observe(new_state), new_state, reward, jnp.asarray(False), truncated, info
 
     def step(self, key, state: EnvState, action, params: EnvParams):

@@ -22,6 +22,7 @@ behaviour. Any EnvParams or WindDistribution field can be overridden by keyword,
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from x8jax.env import TURBULENCE_STARTS, EnvParams, WindDistribution, check_switches
 from x8jax.params import DEG, x8_params
@@ -101,7 +102,21 @@ def make_params(scenario: str = "nominal", level: str = "off", *, variant: str =
                        target_high=limits, reward_clips=reward_clips, integrator=integrator,
                        turbulence=has_turbulence, gusts=has_gusts).replace(**overrides)
     check_switches(params)
+    check_positive(params)
     return params
+
+
+POSITIVE_SETTINGS = ("dt", "max_steps", "initial_altitude", "initial_airspeed", "max_rate",
+                     "max_airspeed_kmh", "airspeed_ref_kmh")
+
+
+def check_positive(params: EnvParams) -> None:
+    """Raise on a setting that must be positive and is not (time step, episode length, initial
+    altitude and airspeed, the bounds, the held airspeed)."""
+    for name in POSITIVE_SETTINGS:
+        value = np.asarray(getattr(params, name))
+        if not np.all(value > 0):
+            raise ValueError(f"{name} must be positive, got {value.tolist()}")
 
 
 def fixed_target(params: EnvParams, target) -> EnvParams:
