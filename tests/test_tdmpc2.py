@@ -253,6 +253,7 @@ def test_iterations_follow_the_schedule_with_one_metric_structure(trainer,
         f"train: iteration {i}/201" for i in (60, 120, 180, 201)]
     assert "updates only" in lines[2] and "iterations/s" in lines[2]
     assert "env-steps/s" in lines[1] and "env-steps/s" in lines[3]
+    assert "first call (compiled, not timed)" in lines[0]
 
 
 def test_same_key_and_other_chunks_give_the_same_bits(trainer, seeds_trained_together, keys):

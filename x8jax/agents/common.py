@@ -183,13 +183,14 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
 
 
 def _rate_text(trainer: Trainer, n: int, begin: int, stop: int, seconds: float) -> str:
-    """Aggregate env-steps/s over iterations begin ... stop - 1 (NaN over none), or
-    iterations/s where they stepped no environment (updates only)."""
+    """Aggregate env-steps/s over iterations begin ... stop - 1, or iterations/s where they
+    stepped no environment (updates only); none yet on the first, compiling call."""
+    if stop <= begin:
+        return "first call (compiled, not timed)"
     steps = trainer.env_steps_after(stop) - trainer.env_steps_after(begin)
-    if stop > begin and steps == 0:
+    if steps == 0:
         return f"updates only, {(stop - begin) / seconds:,.2f} iterations/s"
-    rate = steps * n / seconds if stop > begin else float("nan")
-    return f"{rate:,.0f} env-steps/s"
+    return f"{steps * n / seconds:,.0f} env-steps/s"
 
 
 def _latest_text(m) -> str:
