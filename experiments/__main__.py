@@ -11,6 +11,14 @@ from experiments.presets import PRESETS
 from experiments.sweeps import SWEEPS, expand
 
 
+def package_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("x8jax")
+    except PackageNotFoundError:  # run from a checkout that was never installed
+        return "unknown (not installed)"
+
+
 def csv_list(text):
     return [t for t in text.split(",") if t] if text else None
 
@@ -18,6 +26,7 @@ def csv_list(text):
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m experiments",
                                      description="Regenerate the paper's results with x8jax.")
+    parser.add_argument("--version", action="version", version=f"x8jax {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a sweep and write summary.json and summary.md")
     run.add_argument("sweep", help=f"one of {', '.join(sorted(SWEEPS))}")
@@ -51,9 +60,28 @@ def main(argv=None) -> int:
     agents.add_argument("--levels", default=None,
                         help="comma list of wind levels off, light, moderate, severe: fly only "
                              "these (default: all)")
+    fly = sub.add_parser("fly", help="fly one saved policy or paper checkpoint on one setting: "
+                                     "metrics, trajectory PNG and CSV")
+    fly.add_argument("--policy", required=True,
+                     help="a saved policy directory (policy.json) or a paper .pt checkpoint")
+    fly.add_argument("--scenario", default="nominal")
+    fly.add_argument("--level", default="off")
+    aim = fly.add_mutually_exclusive_group()
+    aim.add_argument("--refs", default="easy", help="reference set: easy, medium or hard")
+    aim.add_argument("--target", nargs=2, type=float, metavar=("PHI", "THETA"),
+                     help="one target, degrees")
+    fly.add_argument("--out", default="results/fly", help="output directory")
     args = parser.parse_args(argv)
 
     try:
+        if (args.command in ("run", "paper-agents", "fly") and args.out is not None
+                and not getattr(args, "dry_run", False)):
+            from experiments.runner import ensure_writable
+            ensure_writable(args.out)
+        if args.command == "fly":
+            from experiments.fly import fly as fly_policy
+            fly_policy(args.policy, args.scenario, args.level, args.refs, args.target, args.out)
+            return 0
         if args.command == "paper-agents":
             from experiments.paper_agents import DEFAULT_OUT, run_paper_agents
             run_paper_agents(args.models, args.out or DEFAULT_OUT, args.key_sets,

@@ -36,6 +36,18 @@ def record_key(record: dict) -> tuple:
     return tuple(record.get(k) for k in RECORD_KEY)
 
 
+def ensure_writable(out_dir: str) -> None:
+    """Create ``out_dir`` and check a file can be written there, before any work starts."""
+    probe = os.path.join(out_dir, ".write-test")
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+        with open(probe, "w"):
+            pass
+        os.remove(probe)
+    except OSError as error:
+        raise ValueError(f"--out {out_dir}: cannot write there ({error.strerror})") from None
+
+
 def combine_key_sets(metrics: list) -> dict:
     """One setting's metrics from its key sets' `evaluate_policy` results: per seed the mean
     over key sets, then mean and SEM over seeds; the RMSE's spread over key sets (standard

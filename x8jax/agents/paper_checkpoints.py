@@ -117,6 +117,21 @@ def available(models_dir) -> dict:
             for algo in ALGORITHMS if (root / algo).is_dir()}
 
 
+def load_paper_checkpoint(path) -> tuple:
+    """``(policy, params with a leading axis of one seed, algo)`` for one ``.pt`` file, its
+    algorithm told by its content (PPO: a dict with an ``agent``; SAC: a tuple of three)."""
+    checkpoint = read_torch_file(path)
+    algo = ("ppo" if isinstance(checkpoint, dict) and "agent" in checkpoint else
+            "sac" if isinstance(checkpoint, tuple) else None)
+    if algo is None:
+        raise ValueError(f"{path}: neither a PPO checkpoint {{'seed', 'agent'}} nor a SAC one "
+                         f"(actor, q1, q2); expected the paper's checkpoints, from {SOURCE}")
+    policy, convert = ALGORITHMS[algo]
+    params = stack_trees([{k: {n: jnp.asarray(a, jnp.zeros(()).dtype) for n, a in layer.items()}
+                           for k, layer in convert(checkpoint, str(path)).items()}])
+    return policy, params, algo
+
+
 def load_paper_agents(models_dir, algo: str, variant: str) -> tuple:
     """``(policy, params stacked over seeds, seeds)`` for the paper's ``algo/variant`` agents."""
     files = checkpoint_files(models_dir, algo, variant)

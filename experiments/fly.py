@@ -1,0 +1,77 @@
+"""``python -m experiments fly --policy PATH``: one trained policy flown on one setting.
+
+PATH is a policy saved by the sweeps or `x8jax.agents.checkpoint.save_policy` (a directory
+holding ``policy.json``) or one of the paper's PyTorch checkpoints (a ``.pt`` file, read
+without torch). It flies the paper's protocol on a reference set (``--refs``: 25 targets x 2000
+steps, every saved seed) or one target (``--target PHI THETA`` in degrees), prints the protocol
+metrics, and writes into ``--out`` the trajectory of the first seed on the first target as a PNG
+(roll and pitch with the ±5 deg band, the surfaces) and a CSV, and the metrics as JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments import figures
+from x8jax import make_params, rollout_targets, targets_rad
+from x8jax.evaluate import make_evaluate, seed_statistics
+
+CSV_COLUMNS = ("time_s", "phi", "theta", "phi_ref", "theta_ref", "aileron", "elevator")
+
+
+def load_any_policy(path) -> tuple:
+    """``(policy, params batch, what it is)`` for a saved policy directory or a paper ``.pt``."""
+    path = Path(path)
+    if path.suffix == ".pt" and path.is_file():
+        from x8jax.agents.paper_checkpoints import load_paper_checkpoint
+        policy, params, algo = load_paper_checkpoint(path)
+        return policy, params, f"the paper's {algo} checkpoint {path}"
+    if (path / "policy.json").is_file():
+        from x8jax.agents import checkpoint
+        saved = checkpoint.load_policy(str(path))
+        return saved.policy, saved.params, f"saved policy {path}"
+    raise ValueError(f"--policy {path}: neither a saved policy directory (with policy.json) nor "
+                     f"a .pt checkpoint of the paper")
+
+
+def fly(policy_path, scenario: str = "nominal", level: str = "off", refs: str | None = "easy",
+        target_deg=None, out_dir: str = "results/fly", key: int = 0) -> dict:
+    """Fly, print and write as the module docstring says; returns the metrics."""
+    policy, params, what = load_any_policy(policy_path)
+    env_params = make_params(scenario, level)
+    targets = (np.deg2rad(np.asarray([target_deg], float)) if target_deg is not None
+               else targets_rad(refs))
+    targets = jnp.asarray(targets, env_params.target_low.dtype)
+    per_seed = make_evaluate(policy)(params, env_params, targets, jax.random.PRNGKey(key))
+    metrics = seed_statistics(jax.device_get(per_seed))
+    setting = (f"{scenario}/{level}, " + (f"target {tuple(target_deg)} deg" if target_deg
+                                          is not None else f"{refs} references"))
+    print(f"{what} on {setting}: avg RMSE {metrics['rmse']:.4f} rad (roll "
+          f"{metrics['roll_rmse']:.4f}, pitch {metrics['pitch_rmse']:.4f}), fluctuation "
+          f"{metrics['fluct']:.5f} rad/step, out of bounds {metrics['n_out_of_bounds']}, "
+          f"{metrics['n_seeds']} seed(s)")
+    first_seed = jax.tree.map(lambda x: x[0], params)
+    traj = rollout_targets(policy, first_seed, env_params, targets[:1], jax.random.PRNGKey(key),
+                           2000)
+    attitude, target, surfaces = (np.asarray(getattr(traj, k)[0])
+                                  for k in ("attitude", "target", "surfaces"))
+    time_s = 0.01 * np.arange(1, attitude.shape[0] + 1)
+    os.makedirs(out_dir, exist_ok=True)
+    base = os.path.join(out_dir, "trajectory")
+    np.savetxt(base + ".csv", np.column_stack([time_s, attitude, target, surfaces]),
+               delimiter=",", header=",".join(CSV_COLUMNS), comments="", fmt="%.6g")
+    figures.trajectory(time_s, attitude, target, surfaces, base + ".png",
+                       title=f"{Path(policy_path).name}: {setting}, first target, first seed")
+    with open(os.path.join(out_dir, "metrics.json"), "w") as f:
+        json.dump({"policy": str(policy_path), "scenario": scenario, "level": level,
+                   "refs": None if target_deg is not None else refs,
+                   "target_deg": None if target_deg is None else list(target_deg), **metrics},
+                  f, indent=1)
+    print(f"wrote {base}.png, {base}.csv and {out_dir}/metrics.json")
+    return metrics
