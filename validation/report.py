@@ -197,7 +197,13 @@ def developed_section(stats) -> list[str]:
         f"{d['jsbsim_altitude_range'][0]:.0f}-{d['jsbsim_altitude_range'][1]:.0f} m). RMS over the "
         "20 s (± standard error over episodes), autocorrelation at lags "
         f"{', '.join(str(l) for l in LAGS)} s over the second half; the zero-start x8jax "
-        "ensemble of the section above for comparison.", "",
+        "ensemble of the section above for comparison. Read the difference with the "
+        "altitudes in mind: after the burn-in JSBSim's flights have wandered over the range "
+        "above, and below 610 m (2000 ft) the Milspec intensity falls steeply with altitude "
+        "(the blend from 0.1 W20 at 1000 ft), so its developed ensemble is expected to lie "
+        "below x8jax's, drawn at exactly 600 m. The filters themselves agree trace by trace "
+        "(`turbulence_trace`), and with the closed form when run long at fixed conditions "
+        "(`tests/test_wind.py`).", "",
         *table(["level", "channel", "RMS x8jax zero start", "RMS x8jax stationary",
                 "RMS JSBSim developed", "stationary vs developed", "acf x8jax stationary",
                 "acf JSBSim developed"], rows), ""]
