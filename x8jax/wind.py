@@ -215,18 +215,26 @@ def stationary_pair_cholesky(a, b, gain):
     return l11, l21, jnp.sqrt(jnp.maximum(p22 - l21**2, 0.0))
 
 
+def stationary_factor(f: DrydenFilters):
+    """L (6, 6) with L L^T the filter state's stationary covariance, in closed form: u and p
+    are independent AR(1) channels, (v, r) and (w, q) correlated pairs (`stationary_pair_cholesky`;
+    r and q are driven by the increments of v and w)."""
+    l_vr = stationary_pair_cholesky(f.a_u, f.a_r, f.gain_r)
+    l_wq = stationary_pair_cholesky(f.a_w, f.a_q, f.gain_q)
+    factor = jnp.zeros((6, 6), jnp.result_type(f.sigma_u))
+    for (row, col), value in {
+            (0, 0): f.sigma_u / jnp.sqrt(1.0 - 0.5 * f.a_u),
+            (1, 1): f.sigma_u * l_vr[0], (5, 1): f.sigma_u * l_vr[1], (5, 5): f.sigma_u * l_vr[2],
+            (2, 2): f.sigma_w * l_wq[0], (4, 2): f.sigma_w * l_wq[1], (4, 4): f.sigma_w * l_wq[2],
+            (3, 3): f.sigma_p / jnp.sqrt(1.0 - 0.5 * f.a_p)}.items():
+        factor = factor.at[row, col].set(value)
+    return factor
+
+
 def stationary_covariance(f: DrydenFilters):
-    """The 6x6 stationary covariance of the filter state (u, v, w, p, q, r) in closed form."""
-    def pair(a, b, gain, sigma):
-        l11, l21, l22 = stationary_pair_cholesky(a, b, gain)
-        return sigma**2 * jnp.array([[l11**2, l11 * l21], [l11 * l21, l21**2 + l22**2]])
-    vr = pair(f.a_u, f.a_r, f.gain_r, f.sigma_u)
-    wq = pair(f.a_w, f.a_q, f.gain_q, f.sigma_w)
-    cov = jnp.zeros((6, 6), vr.dtype)
-    cov = cov.at[0, 0].set(f.sigma_u**2 / (1.0 - 0.5 * f.a_u))
-    cov = cov.at[3, 3].set(f.sigma_p**2 / (1.0 - 0.5 * f.a_p))
-    cov = cov.at[jnp.ix_(jnp.array([1, 5]), jnp.array([1, 5]))].set(vr)
-    return cov.at[jnp.ix_(jnp.array([2, 4]), jnp.array([2, 4]))].set(wq)
+    """The 6x6 stationary covariance of the filter state (u, v, w, p, q, r)."""
+    factor = stationary_factor(f)
+    return factor @ factor.T
 
 
 def stationary_turbulence(normals, config: WindConfig, altitude, airspeed, span, dt):
@@ -234,25 +242,13 @@ def stationary_turbulence(normals, config: WindConfig, altitude, airspeed, span,
 
     ``normals`` are six unit normals. The filters are linear and Gaussian, so their state after
     a long run at constant altitude and airspeed is Gaussian with the covariance that solves the
-    discrete Lyapunov equation; u and p are independent AR(1) channels, (v, r) and (w, q) are
-    correlated pairs (r and q are driven by the increments of v and w). This is the state the
-    paper's JSBSim 1.1.13 episodes started in, since it never reset its filters.
-    Zero where there is no turbulence or no airspeed.
+    discrete Lyapunov equation (`stationary_factor`). This is the state the paper's JSBSim
+    1.1.13 episodes started in, since it never reset its filters. Zero where there is no
+    turbulence or no airspeed.
     """
     moving = airspeed > 0.0
     f = dryden_filters(config, altitude, jnp.where(moving, airspeed, 1.0), span, dt)
-    vr = stationary_pair_cholesky(f.a_u, f.a_r, f.gain_r)
-    wq = stationary_pair_cholesky(f.a_w, f.a_q, f.gain_q)
-    n = normals
-    xi = jnp.stack([
-        f.sigma_u / jnp.sqrt(1.0 - 0.5 * f.a_u) * n[0],
-        f.sigma_u * vr[0] * n[1],
-        f.sigma_w * wq[0] * n[2],
-        f.sigma_p / jnp.sqrt(1.0 - 0.5 * f.a_p) * n[3],
-        f.sigma_w * (wq[1] * n[2] + wq[2] * n[4]),
-        f.sigma_u * (vr[1] * n[1] + vr[2] * n[5]),
-    ])
-    return jnp.where(moving, xi, 0.0)
+    return jnp.where(moving, stationary_factor(f) @ normals, 0.0)
 
 
 def turbulence_to_frames(xi, heading, ned_to_body):
