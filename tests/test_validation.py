@@ -152,11 +152,13 @@ def test_quick_run_compares_the_stationary_start_with_developed_jsbsim(quick_run
     out, done = quick_run
     assert done.returncode == 0, done.stderr[-3000:]
     stats = json.loads((out / "metrics.json").read_text())["turbulence_statistics"]
-    developed = [r["developed"] for r in stats if r["developed"] is not None]
-    assert developed and all(r["earth"] == "flat" for r in stats if r["developed"])
-    for d in developed:
+    flat = [r for r in stats if r["developed"] is not None]
+    assert flat and all(r["earth"] == "flat" for r in flat)
+    for r in flat:
+        d = r["developed"]
         for channel in ("u", "v", "w"):
             ours, jsb = d["jax_stationary"][channel], d["jsbsim_developed"][channel]
+            assert ours["rms"] > 1.1 * r["jax"][channel]["rms"]  # more than the zero start's
             assert jsb["rms"] > 1.0  # m/s: the burn-in developed the moderate turbulence
             tolerance = 3.0 * np.hypot(ours["rms_se"], jsb["rms_se"])
             assert abs(ours["rms"] - jsb["rms"]) <= tolerance, (channel, ours, jsb)
