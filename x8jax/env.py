@@ -20,6 +20,11 @@ and the airspeed PI's throttle; 3 one simulator frame; 4 surface positions; 5 er
 integrals; 6 observation; 7 reward; 8 truncation. No termination: episodes end by truncation, at
 ``max_steps`` or when the state leaves its bounds (NaN, a body rate beyond ``max_rate``, airspeed
 beyond ``max_airspeed_kmh``).
+
+Airframe randomisation (ours, `x8jax.airframes`): with ``randomize_airframe`` on, each reset
+draws the episode's factors (``EnvState.airframe``) at ``airframe_scale`` from a stream of its
+key that no other draw uses, and the episode flies ``airframes.perturb(params.x8, factors)``;
+off (the default), the airframe is ``params.x8`` and the factors are ones.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from x8jax import simulator
+from x8jax import airframes, simulator
 from x8jax.params import DEG, X8Params
 from x8jax.wind import (LEVEL_EXCEEDANCE_ROW, LEVEL_TURBULENCE_W20, GustProfile, WindConfig,
                         gust_trigger, stationary_turbulence, steady_wind_heading)
@@ -90,13 +95,17 @@ class EnvParams:
     # Bounds.
     max_rate: float = 35.0
     max_airspeed_kmh: float = 400.0
+    # Airframe randomisation (`x8jax.airframes`): the multiplier of its RANGES.
+    airframe_scale: float = 0.0
     # Static switches (see `simulator.SimSwitches`): the integrator, the turbulence filters'
-    # airspeed, and whether turbulence and gusts are simulated at all (`make_params` derives
-    # these two from the wind; `check_switches` refuses a wind they would silently ignore).
+    # airspeed, and whether turbulence, gusts and airframe randomisation are simulated at all
+    # (`make_params` derives the last three from the wind and airframe_scale; `check_switches`
+    # refuses a wind or scale they would silently ignore).
     integrator: str = struct.field(pytree_node=False, default="jsbsim")
     turbulence_airspeed: str = struct.field(pytree_node=False, default="true")
     turbulence: bool = struct.field(pytree_node=False, default=False)
     gusts: bool = struct.field(pytree_node=False, default=False)
+    randomize_airframe: bool = struct.field(pytree_node=False, default=False)
 
     @property
     def switches(self) -> simulator.SimSwitches:
@@ -109,11 +118,14 @@ def is_concrete(x) -> bool:
 
 
 def check_switches(params: EnvParams) -> None:
-    """Raise on unknown static choices (`simulator.SimSwitches` names what is allowed), and if
-    a (concrete) wind distribution draws turbulence or gusts that the switches leave off: an
-    EnvParams whose wind was replaced after `make_params` derived them. Traced values cannot
-    be checked; reset and step check at trace time, when settings closed over are concrete."""
+    """Raise on unknown static choices (`simulator.SimSwitches` names what is allowed), on a
+    (concrete) airframe_scale outside [0, airframes.MAX_SCALE), and if a (concrete) wind
+    distribution or airframe_scale draws turbulence, gusts or airframes that the switches leave
+    off: an EnvParams whose wind or scale was replaced after `make_params` derived them. Traced
+    values cannot be checked; reset and step check at trace time, when settings closed over are
+    concrete."""
     params.switches  # noqa: B018 -- building the switches validates them
+    check_airframe_scale(params)
     wind = params.wind
     if not (is_concrete(wind.turbulence_levels) and is_concrete(wind.gust_peak)):
         return
@@ -127,6 +139,21 @@ def check_switches(params: EnvParams) -> None:
                              f"the settings with make_params or pass {switch}=True")
 
 
+def check_airframe_scale(params: EnvParams) -> None:
+    """The airframe half of `check_switches`."""
+    if not is_concrete(params.airframe_scale):
+        return
+    scale = np.asarray(params.airframe_scale)
+    if not np.all((scale >= 0) & (scale < airframes.MAX_SCALE)):
+        raise ValueError(f"airframe_scale must lie in [0, {airframes.MAX_SCALE:g}) (the factors "
+                         f"stay positive), got {scale.tolist()}")
+    if np.any(scale > 0) and not params.randomize_airframe:
+        raise ValueError(f"EnvParams.randomize_airframe is False but airframe_scale is "
+                         f"{scale.tolist()}: the switch went stale (set after a replace of "
+                         f"airframe_scale?); build the settings with make_params or pass "
+                         f"randomize_airframe=True")
+
+
 @struct.dataclass
 class EnvState:
     sim: simulator.SimState
@@ -137,6 +164,27 @@ class EnvState:
     errors: jnp.ndarray  # (2,) reference minus attitude [rad]
     error_integral: jnp.ndarray  # (2,) [rad s]
     airspeed_integral: jnp.ndarray  # airspeed PI integral [km/h s]
+    airframe: jnp.ndarray  # (airframes.SIZE,) the episode's airframe factors; ones when off
+
+
+# fold_in(key, d) is split(key, n)[d] under JAX's default (partitionable) threefry: d = 1 would be
+# reset's wind key; no split of the reset key reaches this d.
+AIRFRAME_STREAM = 0x8A1F
+
+
+def draw_airframe(key, params: EnvParams, dtype) -> jnp.ndarray:
+    """An episode's airframe factors from its reset ``key``: drawn from
+    ``fold_in(key, AIRFRAME_STREAM)``, so every other draw is unchanged, when
+    ``params.randomize_airframe``; else ones."""
+    if not params.randomize_airframe:
+        return jnp.ones((airframes.SIZE,), dtype)
+    return airframes.draw_factors(jax.random.fold_in(key, AIRFRAME_STREAM),
+                                  params.airframe_scale, dtype)
+
+
+def flown_airframe(params: EnvParams, factors) -> X8Params:
+    """The X8Params an episode flies: ``params.x8`` itself when the switch is off."""
+    return airframes.perturb(params.x8, factors) if params.randomize_airframe else params.x8
 
 
 def observation(attitude, airspeed, rates, errors, alpha, beta, last_action, error_integral):
@@ -207,7 +255,8 @@ class AttitudeEnv:
 
     def reset(self, key, params: EnvParams, turbulence=None):
         """A new episode; ``turbulence`` (6,) gives the filter state to start from (a replay
-        carrying it across episodes), None draws it as ``params.wind.turbulence_start`` says."""
+        carrying it across episodes), None draws it as ``params.wind.turbulence_start`` says.
+        The episode's airframe is drawn here too (`draw_airframe`)."""
         check_switches(params)
         dtype = self.dtype()
         k_target, k_wind = jax.random.split(key)
@@ -217,19 +266,22 @@ class AttitudeEnv:
         body = simulator.initial_body(params.initial_altitude, params.initial_airspeed, dtype)
         if turbulence is None:
             turbulence = self.initial_turbulence(k_turbulence, config, params)
-        sim = simulator.initialize(params.x8, body, config, turbulence)
+        airframe = draw_airframe(key, params, dtype)
+        sim = simulator.initialize(flown_airframe(params, airframe), body, config, turbulence)
         zero2 = jnp.zeros((2,), dtype)
         attitude = simulator.attitude(sim)[:2]
         state = EnvState(sim=sim, wind_config=config, target=target,
                          time_step=jnp.asarray(0, jnp.int32), last_action=zero2,
                          errors=-attitude,  # the first observation's errors are relative to 0
-                         error_integral=zero2, airspeed_integral=jnp.zeros((), dtype))
+                         error_integral=zero2, airspeed_integral=jnp.zeros((), dtype),
+                         airframe=airframe)
         return self.observe(state), state
 
     def initial_turbulence(self, key, config: WindConfig, params: EnvParams):
         """The turbulence filter state an episode starts in (None: zero). A stationary start
         is drawn at the initial altitude and the held airspeed (``airspeed_ref_kmh``), the
-        conditions the filters ran in before the episode began."""
+        conditions the filters ran in before the episode began (the span is not randomised:
+        ``params.x8.span`` is every airframe's)."""
         start = params.wind.turbulence_start
         if start not in TURBULENCE_STARTS:
             raise ValueError(f"unknown turbulence_start {start!r}; choose one of "
@@ -269,6 +321,7 @@ class AttitudeEnv:
         own stream; None draws them from ``key``. An action with a non-finite entry is not
         flown: the surfaces hold the last action, the step is truncated as out of bounds and
         ``info["nonfinite_action"]`` says why, so NaN never reaches the actuator filters.
+        The airframe flown is `flown_airframe` of the episode's factors.
         """
         check_switches(params)
         if jnp.shape(action) != (ACTION_SIZE,):
@@ -284,8 +337,9 @@ class AttitudeEnv:
             normals = (jax.random.normal(key, (4,), action.dtype) if params.turbulence
                        else jnp.zeros((4,), action.dtype))
         normals = jnp.asarray(normals, action.dtype)
-        sim = simulator.step(params.x8, state.sim, action, throttle, state.wind_config, normals,
-                             gust_index, params.dt, params.switches, params.wind.gust_profile)
+        sim = simulator.step(flown_airframe(params, state.airframe), state.sim, action, throttle,
+                             state.wind_config, normals, gust_index, params.dt, params.switches,
+                             params.wind.gust_profile)
         errors = state.target - simulator.attitude(sim)[:2]
         new_state = state.replace(sim=sim, time_step=state.time_step + 1, errors=errors,
                                   error_integral=state.error_integral + errors * params.dt,

@@ -11,6 +11,21 @@ Scenarios (``level`` is one of off, light, moderate, severe):
   U(0, 23) m/s, nominal targets (|phi| <= 45, |theta| <= 25 deg).
 * ``gusts_mix`` -- training mix: gust peak U(0, 23) m/s per reset, nominal targets.
 
+Airframe scenarios (`AIRFRAME_SCENARIOS`, beyond the paper, ours; see `x8jax.airframes`), no wind
+and the no-wind training targets:
+
+* ``airframe_mix`` -- training mix: a perturbed airframe per reset at the full `airframes.RANGES`
+  (``airframe_scale`` 1); level off.
+* ``airframes`` -- evaluation on perturbed airframes at ``airframes.LEVEL_SCALE[level]`` of the
+  ranges (off 0 = ``nominal``, light 0.5, moderate 1, severe 1.5: beyond the training ranges).
+  The evaluation resets episode k with its own key, so each target flies its own airframe, the
+  same for every controller evaluated with that key.
+
+They are not among the paper's `SCENARIOS`, so no Gymnasium id names them (build them with
+``AttitudeGymEnv(scenario="airframes", level=...)``). ``airframe_scale`` also works as an
+override on any scenario (``make_params("gusts", "light", airframe_scale=0.5)``);
+``randomize_airframe`` is derived from it as ``turbulence`` and ``gusts`` are from the wind.
+
 Directions are drawn per episode with the cube rule unless given, one for the constant wind and
 one for each gust. Turbulence filters start each episode in their stationary state and scale with the previous
 frame's true airspeed, as the paper's JSBSim 1.1.13 did (it never reset them);
@@ -24,12 +39,14 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from x8jax.airframes import LEVEL_SCALE
 from x8jax.env import TURBULENCE_STARTS, EnvParams, WindDistribution, check_switches
 from x8jax.params import DEG, x8_params
 from x8jax.wind import LEVEL_WIND_SPEED, LEVELS, level_index
 
 SCENARIOS = ("nominal", "wind", "turbulence", "gusts", "turbulence_mix", "gusts_mix")
 MIX_SCENARIOS = ("turbulence_mix", "gusts_mix")
+AIRFRAME_SCENARIOS = ("airframe_mix", "airframes")  # ours; not among the paper's SCENARIOS
 REWARDS = ("base", "avp")
 AVP_CLIPS = (0.25, 0.25, 0.5)  # reward="avp"'s default clips; each agent declares its own
 BASE_CLIPS = (0.5, 0.5, 0.0)
@@ -44,7 +61,7 @@ def one_hot_level(level: str):
 def wind_distribution(scenario: str, level: str) -> WindDistribution:
     speed = float(LEVEL_WIND_SPEED[level_index(level)])
     fixed = lambda v: jnp.array([v, v])
-    if scenario == "nominal":
+    if scenario in ("nominal",) + AIRFRAME_SCENARIOS:
         return WindDistribution()
     if scenario == "wind":
         return WindDistribution(steady_speed=fixed(speed))
@@ -58,19 +75,33 @@ def wind_distribution(scenario: str, level: str) -> WindDistribution:
                                 turbulence_levels=jnp.full(4, 0.25))
     if scenario == "gusts_mix":
         return WindDistribution(gust_peak=jnp.array([0.0, 23.0]))
-    raise ValueError(f"unknown scenario {scenario!r}; choose one of {SCENARIOS}")
+    raise ValueError(f"unknown scenario {scenario!r}; choose one of "
+                     f"{SCENARIOS + AIRFRAME_SCENARIOS}")
+
+
+def airframe_scale(scenario: str, level: str) -> float:
+    """The scenario's airframe randomisation scale (0: the nominal airframe)."""
+    if scenario == "airframe_mix":
+        return 1.0
+    return LEVEL_SCALE[level] if scenario == "airframes" else 0.0
 
 
 def make_params(scenario: str = "nominal", level: str = "off", *, variant: str = "icinco",
                 rate_limit: bool = False, reward: str = "base", reward_clips=None,
                 integrator: str = "jsbsim", **overrides) -> EnvParams:
-    """EnvParams for a scenario at a wind level (see the module docstring)."""
-    if scenario not in SCENARIOS:
-        raise ValueError(f"unknown scenario {scenario!r}; choose one of {SCENARIOS}")
+    """EnvParams for a scenario at a wind (or airframe) level (see the module docstring)."""
+    if scenario not in SCENARIOS + AIRFRAME_SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r}; choose one of "
+                         f"{SCENARIOS + AIRFRAME_SCENARIOS}")
     if level not in LEVELS:
         raise ValueError(f"unknown wind level {level!r}; choose one of {LEVELS}")
     if scenario in MIX_SCENARIOS and level != "off":
-        raise ValueError(f"scenario {scenario!r} draws its level per reset; leave level at 'off'")
+        raise ValueError(f"scenario {scenario!r} draws its level per reset; leave level at 'off', "
+                         f"got {level!r}")
+    if scenario == "airframe_mix" and level != "off":
+        raise ValueError(f"scenario 'airframe_mix' draws an airframe per reset at the full "
+                         f"ranges; leave level at 'off', got {level!r} (the levels are the "
+                         f"'airframes' evaluation's)")
     if reward not in REWARDS:
         raise ValueError(f"unknown reward {reward!r}; choose one of {REWARDS}")
     if reward_clips is None:
@@ -98,9 +129,12 @@ def make_params(scenario: str = "nominal", level: str = "off", *, variant: str =
     limits = jnp.array([phi_max, theta_max]) * DEG
     has_turbulence = bool(jnp.any(wind.turbulence_levels[1:] > 0))
     has_gusts = bool(jnp.any(wind.gust_peak > 0))
+    scale = overrides.pop("airframe_scale", airframe_scale(scenario, level))
     params = EnvParams(x8=x8_params(variant, rate_limit), wind=wind, target_low=-limits,
                        target_high=limits, reward_clips=reward_clips, integrator=integrator,
-                       turbulence=has_turbulence, gusts=has_gusts).replace(**overrides)
+                       turbulence=has_turbulence, gusts=has_gusts, airframe_scale=scale,
+                       randomize_airframe=bool(np.any(np.asarray(scale) > 0))
+                       ).replace(**overrides)
     check_switches(params)
     check_positive(params)
     return params
