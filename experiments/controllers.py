@@ -102,6 +102,11 @@ class Controller:
         return self.algorithm is not None
 
     @property
+    def variants(self) -> tuple:
+        """Every variant it declares (the paper's and ours)."""
+        return ("base",) if self.algorithm is None else tuple(self.algorithm.variants)
+
+    @property
     def table_variants(self) -> tuple:
         return ("base",) if self.algorithm is None else self.algorithm.paper_table_variants
 

@@ -11,6 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from experiments.paper_values import paper_trained_on  # noqa: E402
+
 LEVELS = ("off", "light", "moderate", "severe")
 BAND_DEG = 5.0
 
@@ -20,7 +22,7 @@ def wind_bars(records: list, scenario: str, path: str, label: str = "",
     """Avg RMSE per controller and wind level, easy and medium panels, error bars from each
     record's ``error_key`` (named ``error_label`` in the title), or where a record has none
     (a single seed: the PID) its spread over evaluation key sets; False if no records."""
-    rows = [r for r in records if r["scenario"] == scenario]
+    rows = [r for r in records if r["scenario"] == scenario and paper_trained_on(r)]
     if not rows:
         return False
     controllers = sorted({(r["controller"], r["variant"]) for r in rows})
@@ -94,6 +96,51 @@ def learning_curves(curves: dict, path: str, ylabel: str = "evaluation avg RMSE 
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def robustness_bars(records: list, path: str, label: str = "") -> bool:
+    """The robustness sweep (ours): avg RMSE per level for every run (controller/variant and
+    what it was trained on), under gusts and on perturbed airframes (easy and medium panels;
+    the airframes' "off" is the nominal airframe), error bars the SEM over seeds; dashes the
+    paper's PID and PPO under gusts. False if no run flew perturbed airframes."""
+    from experiments.paper_values import GUSTS
+    from experiments.tables import robustness_runs
+    runs = robustness_runs(records)
+    if not runs:
+        return False
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharey="row")
+    width = 0.8 / len(runs)
+    for row, scenario in enumerate(("gusts", "airframes")):
+        for ax, refs in zip(axes[row], ("easy", "medium")):
+            for i, (controller, variant, train) in enumerate(runs):
+                x = np.arange(len(LEVELS)) + (i - (len(runs) - 1) / 2) * width
+                found = [next((r for r in records if r["controller"] == controller
+                               and r["variant"] == variant and r["train_scenario"] == train
+                               and r["refs"] == refs and r["level"] == level
+                               and r["scenario"] == scenario), None)
+                         if not (scenario == "airframes" and level == "off") else
+                         next((r for r in records if r["controller"] == controller
+                               and r["variant"] == variant and r["train_scenario"] == train
+                               and r["refs"] == refs and r["scenario"] == "nominal"), None)
+                         for level in LEVELS]
+                ax.bar(x, [np.nan if r is None else r["rmse"] for r in found], width,
+                       yerr=[0.0 if r is None else r.get("rmse_sem") or 0.0 for r in found],
+                       capsize=2, label=f"{controller}/{variant} ({train})")
+            if scenario == "gusts":
+                for controller, style in (("pid", "k_"), ("ppo", "r_")):
+                    ax.plot(np.arange(len(LEVELS)), GUSTS[controller][refs], style,
+                            markersize=30, label=f"paper {controller}")
+            ax.set_xticks(np.arange(len(LEVELS)), LEVELS)
+            ax.set_title(f"{scenario}, {refs} references")
+            ax.grid(axis="y", alpha=0.3)
+        axes[row][0].set_ylabel("avg RMSE [rad]")
+    axes[0][1].legend(fontsize=7, ncol=2)
+    fig.suptitle(f"robustness (ours, beyond the paper): bars ours ± SEM over seeds, dashes "
+                 f"the paper{label}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

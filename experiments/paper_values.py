@@ -51,6 +51,19 @@ WIND_VARIANT = {"pid": "base", "ppo": "caps", "sac": "caps", "tdmpc2": "avp"}
 BEYOND_THE_PAPER = ("lqr", "mppi-oracle", "apg")
 
 
+def paper_trained_on(record: dict) -> bool:
+    """Whether a record's controller was trained as the paper trained it for the record's
+    setting (no wind: on no wind; wind: on that wind's mix; designed controllers: always), so
+    that it belongs in the paper's layouts; the robustness sweep trains otherwise too."""
+    train = record.get("train_scenario", "nominal")
+    if record["scenario"] == "nominal":
+        return train == "nominal"
+    if record["scenario"] not in ("turbulence", "gusts"):
+        return False
+    return train == f"{record['scenario']}_mix" or (train == "nominal"
+                                                      and record.get("train_seeds") is None)
+
+
 def controller_label(controller: str) -> str:
     """The controller's name in a table, marked where the paper has no such controller."""
     return f"{controller} (beyond the paper)" if controller in BEYOND_THE_PAPER else controller

@@ -20,11 +20,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.controllers import get_controller, obtain
-from experiments.paper_values import paper_value
+from experiments.paper_values import paper_trained_on, paper_value
 from experiments.presets import key_sets_for, seeds_for
 from experiments.sweeps import expand
 from experiments import figures
-from experiments.tables import CSV_KEYS, write_csv, write_markdown, write_report
+from experiments.tables import (CSV_KEYS, robustness_tables, write_csv, write_markdown,
+                               write_report)
 from x8jax import evaluate_policy, make_params, rollout_targets, targets_rad
 from x8jax.agents import sharding
 from x8jax.evaluate import seed_statistics
@@ -154,6 +155,9 @@ def write_figures(out_dir: str, records: list, preset: str = "paper",
         path = os.path.join(folder, f"{scenario}_bars.png")
         if figures.wind_bars(records, scenario, path, label, error_key, error_label):
             written.append(path)
+    path = os.path.join(folder, "robustness_bars.png")
+    if figures.robustness_bars(records, path, label):
+        written.append(path)
     traj_dir = os.path.join(out_dir, "trajectories")
     for name in sorted(os.listdir(traj_dir)) if os.path.isdir(traj_dir) else []:
         source = os.path.join(traj_dir, name)
@@ -251,9 +255,10 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
             t0 = time.time()
             metrics = evaluate_key_sets(policy, params_batch, e.scenario, e.level, e.refs,
                                         n_keys[e], eval_key)
-            record = {**base, **vars(e), **metrics,
-                      **paper_value(run.controller, run.variant, e.scenario, e.level, e.refs),
-                      **extras}
+            record = {**base, **vars(e), **metrics, **extras}
+            if paper_trained_on(record):  # the paper's numbers only beside its own protocol
+                record.update(paper_value(run.controller, run.variant, e.scenario, e.level,
+                                          e.refs))
             records.append(record)
             if writer:
                 save_records(out_dir, records)
@@ -280,6 +285,7 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
 def write_outputs(out_dir: str, records: list, sweep: str, preset: str) -> list:
     """Figures, then report.md that shows them beside the tables."""
     written = write_figures(out_dir, records, preset)
+    sections = [robustness_tables(records)] if sweep == "robustness" else None
     write_report(records, os.path.join(out_dir, "report.md"), sweep, preset,
-                 [os.path.relpath(p, out_dir) for p in written])
+                 [os.path.relpath(p, out_dir) for p in written], sections=sections)
     return written

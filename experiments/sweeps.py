@@ -5,13 +5,18 @@ one program, then evaluated on a list of (scenario, level, refs) settings.
 
 * ``pid``: the PID everywhere the paper evaluated it.
 * ``nominal`` (Table 5): each controller trained and flown without wind (``--variants`` adds
-  variants beyond ``base``).
+  variants beyond ``base``, ours included: ``--variants gru`` trains PPO with a GRU).
 * ``smoothing`` (Table 6): each algorithm's table variants (base, CAPS and AVP for PPO and SAC;
   base and AVP for TD-MPC2).
 * ``turbulence`` (Figure 4) / ``gusts`` (Figure 5): each algorithm's wind variant (PPO and SAC
   with CAPS, TD-MPC2 with AVP) trained on the wind mix, and the PID, flown on easy and medium at
   every level.
 * ``paper``: all of the above, each distinct run trained once.
+* ``robustness`` (ours, beyond the paper): each algorithm's wind variant as the paper's MLP and,
+  where it declares them, with observation history (``hist-``) and a GRU (``gru-``), each trained
+  on the gust mix and on randomised airframes (``airframe_mix``), plus the MLP trained without
+  wind and the PID; all flown without wind, under gusts and turbulence at every level and on
+  perturbed airframes (``airframes``: light, moderate, severe).
 
 The controllers are the paper's (the PID and every algorithm of `x8jax.agents.registry` the
 paper trained), each with the variants it declares; those beyond the paper (LQR, oracle MPPI,
@@ -45,6 +50,11 @@ class Run:
 NO_WIND_EVALS = tuple(Evaluation("nominal", "off", refs) for refs in ("easy", "medium", "hard"))
 WIND_EVALS = {scenario: tuple(Evaluation(scenario, level, refs) for refs in ("easy", "medium")
                               for level in WIND_LEVELS) for scenario in ("turbulence", "gusts")}
+AIRFRAME_EVALS = tuple(Evaluation("airframes", level, refs) for refs in ("easy", "medium")
+                       for level in WIND_LEVELS[1:])  # "off" is the nominal airframe
+ROBUSTNESS_EVALS = NO_WIND_EVALS + WIND_EVALS["gusts"] + WIND_EVALS["turbulence"] + AIRFRAME_EVALS
+ROBUSTNESS_TRAINING = ("gusts_mix", "airframe_mix")
+MEMORY_PREFIXES = ("", "hist-", "gru-")  # the MLP, observation history, GRU
 
 
 def controllers(names):
@@ -60,7 +70,7 @@ def pid_runs(names, variants):
 def nominal_runs(names, variants):
     runs = []
     for c in controllers(names):
-        chosen = [v for v in c.table_variants if v in (variants or ("base",))]
+        chosen = [v for v in c.variants if v in (variants or ("base",))]
         runs += [Run(c.name, v, "nominal", NO_WIND_EVALS) for v in chosen or ["base"]]
     return runs
 
@@ -79,6 +89,23 @@ def wind_runs(scenario):
     return runs
 
 
+def robustness_runs(names, variants):
+    """The PID, then per algorithm its wind variant's MLP trained without wind, and each of its
+    memory forms trained on each of `ROBUSTNESS_TRAINING`; ``variants`` keeps only those named."""
+    runs = [Run("pid", "base", "nominal", ROBUSTNESS_EVALS)] if "pid" in names else []
+    for c in controllers(names):
+        if not c.trained:
+            continue
+        forms = [f"{prefix}{c.wind_variant}" for prefix in MEMORY_PREFIXES
+                 if f"{prefix}{c.wind_variant}" in c.algorithm.variants]
+        forms = [v for v in forms if variants is None or v in variants]
+        runs += [Run(c.name, v, "nominal", ROBUSTNESS_EVALS) for v in forms[:1]
+                 if v == c.wind_variant]
+        runs += [Run(c.name, v, train, ROBUSTNESS_EVALS) for v in forms
+                 for train in ROBUSTNESS_TRAINING]
+    return runs
+
+
 def paper_runs(names, variants):
     """Every run of the paper's sweeps; a run shared by two sweeps trains once."""
     merged = {}
@@ -92,15 +119,18 @@ def paper_runs(names, variants):
 
 SWEEPS = {"pid": pid_runs, "nominal": nominal_runs, "smoothing": smoothing_runs,
           "turbulence": wind_runs("turbulence"), "gusts": wind_runs("gusts"),
-          "paper": paper_runs}
+          "paper": paper_runs, "robustness": robustness_runs}
+# The controllers a sweep runs unless --algos names others (the paper's, by default).
+DEFAULT_ALGOS = {"robustness": ("pid", "ppo")}
 
 
 def expand(sweep: str, algos=None, variants=None) -> list:
-    """The runs of a sweep for the controllers ``algos`` (default: the paper's), kept to
+    """The runs of a sweep for the controllers ``algos`` (default: `DEFAULT_ALGOS` or the
+    paper's), kept to
     ``variants`` where given."""
     if sweep not in SWEEPS:
         raise ValueError(f"unknown sweep {sweep!r}; choose one of {sorted(SWEEPS)}")
-    names = tuple(algos) if algos else paper_controller_names()
+    names = tuple(algos) if algos else DEFAULT_ALGOS.get(sweep, paper_controller_names())
     controllers(names)  # unknown names are errors that list what exists
     known_variants = sorted({"base"} | {v for c in controllers(controller_names()) if c.trained
                                         for v in c.algorithm.variants})

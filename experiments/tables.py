@@ -17,7 +17,7 @@ import numpy as np
 import scipy.stats
 
 from experiments.paper_values import (GUSTS, NO_WIND, TURBULENCE, WIND_VARIANT,
-                                      controller_label)
+                                      controller_label, paper_trained_on)
 
 CSV_KEYS = ("controller", "variant", "train_scenario", "preset", "scenario", "level", "refs",
             "n_seeds", "rmse", "rmse_sem", "rmse_ci_low", "rmse_ci_high", "roll_rmse",
@@ -108,6 +108,7 @@ def percent(value, sem=None):
 
 def no_wind_tables(records: list) -> str:
     """Tables 5 and 6 of the paper (x 1e-2): nominal (mean of easy and medium) and hard."""
+    records = [r for r in records if r["scenario"] == "nominal" and paper_trained_on(r)]
     pairs = sorted({(r["controller"], r["variant"]) for r in records
                     if r["scenario"] == "nominal"})
     if not pairs:
@@ -135,7 +136,7 @@ def no_wind_tables(records: list) -> str:
 
 def wind_table(records: list, scenario: str) -> str:
     """Figure 4 (turbulence) or 5 (gusts) as numbers: avg RMSE per level, ours / paper."""
-    rows = [r for r in records if r["scenario"] == scenario]
+    rows = [r for r in records if r["scenario"] == scenario and paper_trained_on(r)]
     if not rows:
         return ""
     paper = {"turbulence": TURBULENCE, "gusts": GUSTS}[scenario]
@@ -158,6 +159,66 @@ def wind_table(records: list, scenario: str) -> str:
     return "\n".join(lines)
 
 
+ROBUSTNESS_SCENARIOS = (("gusts", "Gusts"), ("turbulence", "Turbulence"),
+                        ("airframes", "Perturbed airframes (level = spread: light 0.5, moderate "
+                                      "1.0 = the training ranges, severe 1.5; off = nominal)"))
+
+
+def robustness_runs(records: list) -> list:
+    """(controller, variant, trained on) of every run flown on perturbed airframes, PID first."""
+    runs = {(r["controller"], r["variant"], r["train_scenario"]) for r in records
+            if r["scenario"] == "airframes"}
+    return sorted(runs, key=lambda run: (run[0] != "pid", run))
+
+
+def robustness_cell(records, run, scenario, level, refs):
+    """Ours for one setting, mean ± SEM (one seed: ± std over key sets); airframes at "off"
+    are the run's no-wind record."""
+    if scenario == "airframes" and level == "off":
+        scenario = "nominal"
+    r = find(records, controller=run[0], variant=run[1], train_scenario=run[2],
+             scenario=scenario, level=level, refs=refs)
+    return "-" if r is None else fmt_mean_sem(r["rmse"], r.get("rmse_sem") or r.get("rmse_spread"),
+                                              3)
+
+
+def robustness_tables(records: list) -> str:
+    """The robustness sweep (ours): per run and setting the avg RMSE, easy / medium
+    references, with the paper's PID and PPO (CAPS, trained on the wind's mix) beside."""
+    runs = robustness_runs(records)
+    if not runs:
+        return ""
+    seeds = {run: (find(records, controller=run[0], variant=run[1], train_scenario=run[2]) or
+                   {}).get("n_seeds", "-") for run in runs}
+    blocks = ["### Robustness (ours, beyond the paper): avg RMSE, easy / medium references", "",
+              "Variants: `caps` the paper's MLP with CAPS, `hist-caps` the last 8 observations "
+              "stacked, `gru-caps` a GRU; trained on no wind (`nominal`), the gust mix "
+              "(`gusts_mix`) or randomised airframes (`airframe_mix`, x8jax.airframes).", "",
+              "No wind, nominal airframe:", "",
+              "| controller | variant | trained on | seeds | easy | medium | hard |",
+              "|---|---|---|---|---|---|---|"]
+    for run in runs:
+        blocks.append(f"| {' | '.join(run)} | {seeds[run]} | " + " | ".join(
+            robustness_cell(records, run, "nominal", "off", refs)
+            for refs in ("easy", "medium", "hard")) + " |")
+    for scenario, title in ROBUSTNESS_SCENARIOS:
+        blocks += ["", f"{title}:", "",
+                   "| controller | variant | trained on | seeds | " + " | ".join(LEVELS) + " |",
+                   "|" + "---|" * (4 + len(LEVELS))]
+        for run in runs:
+            blocks.append(f"| {' | '.join(run)} | {seeds[run]} | " + " | ".join(
+                " / ".join(robustness_cell(records, run, scenario, level, refs)
+                           for refs in ("easy", "medium")) for level in LEVELS) + " |")
+        paper = {"gusts": GUSTS, "turbulence": TURBULENCE}.get(scenario)
+        for controller in ("pid", "ppo") if paper else ():
+            values = paper[controller]
+            blocks.append(f"| paper {controller} | {WIND_VARIANT[controller]} | "
+                          f"{'-' if controller == 'pid' else scenario + '_mix'} | 5 | " + " | ".join(
+                              f"{values['easy'][i]:.3f} / {values['medium'][i]:.3f}"
+                              for i in range(len(LEVELS))) + " |")
+    return "\n".join(blocks)
+
+
 INTRO = ("Avg RMSE = (roll RMSE + pitch RMSE) / 2 [rad] over 25 episodes x 2000 steps per row; "
          "fluctuation = mean |surface change| per step [rad], mean of aileron and elevator; ± is "
          "the standard error over trained seeds (for a single seed, as the PID's, under wind: "
@@ -170,7 +231,8 @@ INTRO = ("Avg RMSE = (roll RMSE + pitch RMSE) / 2 [rad] over 25 episodes x 2000 
 def result_sections(records: list) -> list:
     """The paper-layout tables that the records fill, then every record."""
     sections = [no_wind_tables(records), wind_table(records, "turbulence"),
-                wind_table(records, "gusts"), "### Every record\n\n" + records_table(records)]
+                wind_table(records, "gusts"), robustness_tables(records),
+                "### Every record\n\n" + records_table(records)]
     return [s for s in sections if s]
 
 
@@ -282,7 +344,7 @@ def write_report(records: list, path: str, sweep: str, preset: str, figure_paths
     device = jax.devices()[0]
     kind = lambda f: ("bars" if f.endswith("_bars.png") else
                       "learning" if os.path.basename(f).startswith("learning_") else "trajectory")
-    groups = [("Wind (Figures 4 and 5)", "bars"), ("Learning curves", "learning"),
+    groups = [("Bar charts (wind: the paper's Figures 4 and 5; robustness: ours)", "bars"), ("Learning curves", "learning"),
               ("Trajectories (Figures 3 and 6)", "trajectory")]
     figures = []
     for title, name in groups:

@@ -44,3 +44,18 @@ def test_expansion_errors_name_what_exists():
         expand("nominal", variants=["smooth"])
     with pytest.raises(ValueError, match="pid"):
         expand("nominal", algos=["a2c"])
+
+
+def test_robustness_sweep_trains_each_memory_on_gusts_and_airframes():
+    runs = expand("robustness")
+    keys = [(r.controller, r.variant, r.train_scenario) for r in runs]
+    assert keys[:2] == [("pid", "base", "nominal"), ("ppo", "caps", "nominal")]
+    assert set(keys[2:]) == {("ppo", v, t) for v in ("caps", "hist-caps", "gru-caps")
+                             for t in ("gusts_mix", "airframe_mix")}
+    for run in runs:
+        scenarios = {(e.scenario, e.level) for e in run.evaluations}
+        assert ("gusts", "severe") in scenarios and ("turbulence", "light") in scenarios
+        assert ("airframes", "severe") in scenarios and ("airframes", "off") not in scenarios
+    gru_only = expand("robustness", variants=["gru-caps"])
+    assert {(r.controller, r.variant) for r in gru_only} == {("ppo", "gru-caps")}
+    assert [r.variant for r in expand("nominal", algos=["ppo"], variants=["gru"])] == ["gru"]

@@ -10,12 +10,21 @@ last observation (``info["final_obs"]``); only termination cuts the bootstrap. C
 ``caps_lambda * mean((mu(s_t) - mu(s_t+1))^2)`` to the loss, with ``s_t+1 = s_t`` at episode ends.
 AVP is a reward setting of the environment (``env_params.reward_clips``).
 
+Memory (ours, beyond the paper; `x8jax.agents.memory`): ``memory="history"`` feeds both networks
+the last ``history_length`` observations stacked, trained like the plain MLP on its stacked
+inputs; ``memory="gru"`` puts a GRU (after a tanh embedding) under each MLP head. The GRU's
+rollout stores the hidden state entering each step and whether the step starts an episode; the
+update cuts each environment's rollout into sequences of ``sequence_length`` steps and shuffles
+whole sequences into minibatches, re-running the GRU from each sequence's stored state (zeroed
+at every episode start, as in acting). CAPS compares consecutive means inside a sequence.
+
 ``make_train(config, env_params) -> train(key, hyper=None)``; ``jax.jit(jax.vmap(train))(keys)``
 trains every seed at once, and a batch of `PPOHyper` values vmaps hyperparameters beside them.
 
-Layout: the networks (`actor_distribution`, `value`), the pure loss (`ppo_loss`), GAE and the
-flat `training_batch`, the update steps (`minibatch_step`, `epoch`), the `rollout`, and
-`make_trainer` tying them into the training loop.
+Layout: the networks (`actor_distribution`, `value`, the memory's `read_memory`), the pure loss
+(`ppo_loss` over a `feedforward` or `recurrent` forward pass), GAE with the flat
+`training_batch` or the GRU's `sequence_batch`, the update steps (`minibatch_step`, `epoch`), the
+`rollout`, and `make_trainer` tying them into the training loop.
 """
 
 from __future__ import annotations
@@ -34,6 +43,8 @@ from x8jax.agents import registry
 from x8jax.agents.common import (EpisodeStats, PresetConfig, Trainer, adam, check_positive,
                                  finite_obs, make_periodic_eval, maybe_evaluate, mean_finished,
                                  model_hyper, reset_envs, train_from)
+from x8jax.agents.memory import (MEMORIES, flat_history, gru_sequence, gru_step, init_gru,
+                                 push_history)
 from x8jax.agents.networks import init_mlp, mlp, normal_entropy, normal_log_prob
 from x8jax.agents.normalization import RewardNormalizer
 from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
@@ -70,6 +81,11 @@ class PPOConfig(PresetConfig):
     eval_every: int = 10  # updates between periodic evaluations (and after the last)
     eval_targets: int = 4  # per reference set (easy, medium)
     eval_steps: int = 1000
+    # Ours (x8jax.agents.memory): "none" is the paper's MLP; "history" or "gru".
+    memory: str = "none"
+    history_length: int = 8  # observations stacked by memory="history" (80 ms at 100 Hz)
+    gru_size: int = 64  # GRU hidden state
+    sequence_length: int = 128  # GRU training sequences; divides num_steps
     hyper: PPOHyper = PPOHyper()
 
     PRESETS = {
@@ -102,6 +118,22 @@ class PPOConfig(PresetConfig):
         if self.num_updates < 1:
             raise ValueError(f"total_timesteps = {self.total_timesteps} is below one update of "
                              f"num_envs * num_steps = {self.batch_size} steps")
+        if self.memory not in MEMORIES:
+            raise ValueError(f"unknown memory {self.memory!r}; choose one of {MEMORIES}")
+        check_positive(self, "history_length", "gru_size", "sequence_length")
+        if self.memory == "gru":
+            sequences, rest = divmod(self.num_steps, self.sequence_length)
+            if rest or (sequences * self.num_envs) % self.num_minibatches:
+                raise ValueError(
+                    f"memory='gru' trains on sequences: num_steps = {self.num_steps} must be a "
+                    f"multiple of sequence_length = {self.sequence_length}, and the "
+                    f"num_envs * num_steps / sequence_length sequences a multiple of "
+                    f"num_minibatches = {self.num_minibatches}")
+
+    @property
+    def input_size(self) -> int:
+        """The MLP actor's and critic's input: one observation, or the stacked history."""
+        return OBS_SIZE * (self.history_length if self.memory == "history" else 1)
 
 
 @struct.dataclass
@@ -114,6 +146,10 @@ class PPOState:
     episodes: EpisodeStats
     key: jnp.ndarray
     hyper: PPOHyper
+    # Memory per environment (`initial_memory`; () for the plain MLP) and whether its next
+    # step starts an episode.
+    memory: object = ()
+    episode_start: object = ()
 
 
 def actor_distribution(params, obs):
@@ -122,27 +158,121 @@ def actor_distribution(params, obs):
     return mean, jnp.broadcast_to(params["log_std"], mean.shape)
 
 
+def check_observation(obs) -> None:
+    chex.assert_axis_dimension(obs, -1, OBS_SIZE,
+                               custom_message=f"PPO acts on {OBS_SIZE}-value observations")
+
+
 def ppo_act(actor_params, policy_state, obs, key):
     """Deterministic action: the Gaussian mean, clipped to [-1, 1]."""
     del key
-    chex.assert_axis_dimension(obs, -1, OBS_SIZE,
-                               custom_message=f"PPO acts on {OBS_SIZE}-value observations")
+    check_observation(obs)
     return jnp.clip(mlp(actor_params, obs, "tanh"), -1.0, 1.0), policy_state
 
 
 POLICY = Policy(init=no_state, act=ppo_act)
 
 
+@functools.lru_cache(maxsize=None)
+def history_policy(length: int) -> Policy:
+    """The MLP acting on the last ``length`` observations; its state is the buffer and whether
+    the next observation starts the episode."""
+    def init(key):
+        del key
+        dtype = jnp.zeros(()).dtype
+        return jnp.zeros((length, OBS_SIZE), dtype), jnp.asarray(True)
+
+    def act(actor_params, policy_state, obs, key):
+        del key
+        check_observation(obs)
+        buffer = push_history(policy_state[0], obs, policy_state[1])
+        action = jnp.clip(mlp(actor_params, flat_history(buffer), "tanh"), -1.0, 1.0)
+        return action, (buffer, jnp.asarray(False))
+
+    return Policy(init=init, act=act)
+
+
+@functools.lru_cache(maxsize=None)
+def gru_policy(size: int) -> Policy:
+    """The GRU actor: parameters ``{"memory", "head"}``, state its hidden vector (zero at the
+    episode start)."""
+    def init(key):
+        del key
+        return jnp.zeros((size,), jnp.zeros(()).dtype)
+
+    def act(actor_params, hidden, obs, key):
+        del key
+        check_observation(obs)
+        hidden = gru_step(actor_params["memory"], hidden, obs)
+        return jnp.clip(mlp(actor_params["head"], hidden, "tanh"), -1.0, 1.0), hidden
+
+    return Policy(init=init, act=act)
+
+
+def policy_for(config: PPOConfig) -> Policy:
+    """The `Policy` that flies a trained actor of ``config``'s memory."""
+    if config.memory == "history":
+        return history_policy(config.history_length)
+    if config.memory == "gru":
+        return gru_policy(config.gru_size)
+    return POLICY
+
+
 def init_params(key, config: PPOConfig) -> dict:
-    """CleanRL's initialisation: orthogonal, gain sqrt 2; actor head 0.01, critic head 1."""
+    """CleanRL's initialisation: orthogonal, gain sqrt 2; actor head 0.01, critic head 1. With
+    a GRU, the first hidden width is its embedding and the heads start from its state."""
     k_actor, k_critic = jax.random.split(key)
     hidden = tuple(config.hidden)
+    if config.memory == "gru":
+        k_actor, k_actor_memory = jax.random.split(k_actor)
+        k_critic, k_critic_memory = jax.random.split(k_critic)
+        memories = {name: init_gru(k, OBS_SIZE, hidden[0], config.gru_size)
+                    for name, k in (("actor_memory", k_actor_memory),
+                                    ("critic_memory", k_critic_memory))}
+        inputs, hidden = config.gru_size, hidden[1:]
+    else:
+        memories, inputs = {}, config.input_size
     gains = (math.sqrt(2.0),) * len(hidden)
-    return {"actor": init_mlp(k_actor, (OBS_SIZE,) + hidden + (ACTION_SIZE,), "orthogonal",
+    return {"actor": init_mlp(k_actor, (inputs,) + hidden + (ACTION_SIZE,), "orthogonal",
                               gains + (0.01,)),
             "log_std": jnp.zeros((ACTION_SIZE,)),
-            "critic": init_mlp(k_critic, (OBS_SIZE,) + hidden + (1,), "orthogonal",
-                               gains + (1.0,))}
+            "critic": init_mlp(k_critic, (inputs,) + hidden + (1,), "orthogonal",
+                               gains + (1.0,)), **memories}
+
+
+def actor_params(config: PPOConfig, params: dict):
+    """What `policy_for(config)` flies: the actor MLP, with its GRU for memory="gru"."""
+    if config.memory == "gru":
+        return {"memory": params["actor_memory"], "head": params["actor"]}
+    return params["actor"]
+
+
+def initial_memory(config: PPOConfig, num_envs: int):
+    """Each environment's memory before its first step: () for the plain MLP, else a zero
+    history buffer or zero (actor, critic) GRU states, all marked as episode starts."""
+    dtype = jnp.zeros(()).dtype
+    if config.memory == "history":
+        memory = jnp.zeros((num_envs, config.history_length, OBS_SIZE), dtype)
+    elif config.memory == "gru":
+        memory = (jnp.zeros((num_envs, config.gru_size), dtype),) * 2
+    else:
+        return (), ()
+    return memory, jnp.ones((num_envs,), bool)
+
+
+def read_memory(config: PPOConfig, params: dict, memory, obs, start):
+    """The memory after observing ``obs`` (batched over environments), and the actor's and the
+    critic's MLP inputs: the observation itself, the stacked history, or each GRU's state
+    (zeroed first where ``start``)."""
+    if config.memory == "history":
+        memory = push_history(memory, obs, start)
+        return memory, flat_history(memory), flat_history(memory)
+    if config.memory == "gru":
+        actor_h, critic_h = (jnp.where(start[..., None], 0.0, h) for h in memory)
+        memory = (gru_step(params["actor_memory"], actor_h, obs),
+                  gru_step(params["critic_memory"], critic_h, obs))
+        return memory, memory[0], memory[1]
+    return memory, obs, obs
 
 
 def value(params, obs):
@@ -155,21 +285,41 @@ def optimizer(hyper: PPOHyper, learning_rate):
     return adam(learning_rate, 1e-5, hyper.max_grad_norm)
 
 
-def ppo_loss(params, batch, hyper: PPOHyper):
-    """Clipped surrogate + clipped value loss - entropy bonus + CAPS temporal term."""
+def feedforward(params, batch):
+    """The MLPs on a flat batch: (mean, log-std, value, CAPS term against the next inputs)."""
     mean, log_std = actor_distribution(params, batch["obs"])
+    caps = jnp.mean((mean - mlp(params["actor"], batch["caps_next_obs"], "tanh")) ** 2)
+    return mean, log_std, value(params, batch["obs"]), caps
+
+
+def recurrent(params, batch):
+    """The GRU networks re-run over a batch of sequences (`sequence_batch`, leading axes
+    (sequences, steps)); CAPS compares each step's mean with the next one's in its sequence,
+    counting zero where the next step starts an episode or the sequence ends."""
+    obs, start = (jnp.swapaxes(batch[k], 0, 1) for k in ("obs", "start"))  # time major
+    actor_h, critic_h = batch["memory_in"]
+    actor_in = gru_sequence(params["actor_memory"], actor_h, obs, start)
+    critic_in = gru_sequence(params["critic_memory"], critic_h, obs, start)
+    mean, log_std = actor_distribution(params, jnp.swapaxes(actor_in, 0, 1))
+    same_episode = ~batch["start"][:, 1:, None]
+    change = jnp.where(same_episode, (mean[:, :-1] - mean[:, 1:]) ** 2, 0.0)
+    caps = change.sum() / mean.size
+    return mean, log_std, value(params, jnp.swapaxes(critic_in, 0, 1)), caps
+
+
+def ppo_loss(params, batch, hyper: PPOHyper, forward=feedforward):
+    """Clipped surrogate + clipped value loss - entropy bonus + CAPS temporal term."""
+    mean, log_std, new_value, caps = forward(params, batch)
     log_ratio = normal_log_prob(batch["action"], mean, log_std) - batch["log_prob"]
     ratio = jnp.exp(log_ratio)
     adv = batch["advantage"]
     adv = (adv - adv.mean()) / (adv.std(ddof=1) + 1e-8)
     clip = hyper.clip_coef
     pg_loss = jnp.maximum(-adv * ratio, -adv * jnp.clip(ratio, 1 - clip, 1 + clip)).mean()
-    new_value = value(params, batch["obs"])
     clipped_value = batch["value"] + jnp.clip(new_value - batch["value"], -clip, clip)
     v_loss = 0.5 * jnp.maximum((new_value - batch["return"]) ** 2,
                                (clipped_value - batch["return"]) ** 2).mean()
     entropy = normal_entropy(log_std).mean()
-    caps = jnp.mean((mean - mlp(params["actor"], batch["caps_next_obs"], "tanh")) ** 2)
     total = pg_loss - hyper.ent_coef * entropy + hyper.vf_coef * v_loss + hyper.caps_lambda * caps
     info = {"pg_loss": pg_loss, "v_loss": v_loss, "entropy": entropy, "caps_loss": caps,
             "approx_kl": ((ratio - 1) - log_ratio).mean(),
@@ -207,32 +357,57 @@ def training_batch(params, traj: dict, last_obs, hyper: PPOHyper) -> dict:
     return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), batch)
 
 
-def minibatch_step(tx, hyper: PPOHyper, carry, minibatch):
+def sequence_batch(params, traj: dict, last_critic_in, hyper: PPOHyper, length: int) -> dict:
+    """A (T, N) GRU rollout as (N * T / length) sequences of ``length`` steps, each with the
+    hidden states entering its first step; advantages and returns as `training_batch`'s."""
+    traj = {**traj, "final_value": value(params, traj["final_obs"])}
+    advantage, returns = advantages_and_returns(traj, value(params, last_critic_in), hyper)
+    steps = {"obs": traj["obs"], "start": traj["start"], "action": traj["action"],
+             "log_prob": traj["log_prob"], "value": traj["value"], "advantage": advantage,
+             "return": returns}
+
+    def sequences(x):  # (T, N, ...) -> (T / length * N, length, ...), sequence c * N + n
+        x = x.reshape((x.shape[0] // length, length) + x.shape[1:])
+        return jnp.moveaxis(x, 2, 1).reshape((-1, length) + x.shape[3:])
+
+    first = lambda h: h[::length].reshape((-1,) + h.shape[2:])
+    return {**jax.tree.map(sequences, steps), "memory_in": jax.tree.map(first, traj["memory_in"])}
+
+
+def minibatch_step(tx, hyper: PPOHyper, forward, carry, minibatch):
     """One gradient step on `ppo_loss`; carry = (params, optimizer state)."""
     params, opt_state = carry
-    grads, info = jax.grad(ppo_loss, has_aux=True)(params, minibatch, hyper)
+    loss = functools.partial(ppo_loss, forward=forward)
+    grads, info = jax.grad(loss, has_aux=True)(params, minibatch, hyper)
     updates, opt_state = tx.update(grads, opt_state, params)
     return (optax.apply_updates(params, updates), opt_state), info
 
 
-def epoch(tx, hyper: PPOHyper, batch: dict, num_minibatches: int, carry, key):
-    """One pass over the batch, shuffled, in ``num_minibatches`` steps."""
+def epoch(tx, hyper: PPOHyper, forward, batch: dict, num_minibatches: int, carry, key):
+    """One pass over the batch (samples, or whole sequences for the GRU), shuffled, in
+    ``num_minibatches`` steps."""
     order = jax.random.permutation(key, jax.tree.leaves(batch)[0].shape[0])
     minibatches = jax.tree.map(
         lambda x: x[order].reshape((num_minibatches, -1) + x.shape[1:]), batch)
-    return jax.lax.scan(functools.partial(minibatch_step, tx, hyper), carry, minibatches)
+    return jax.lax.scan(functools.partial(minibatch_step, tx, hyper, forward), carry,
+                        minibatches)
 
 
 def rollout(env: AttitudeEnv, env_params: EnvParams, config: PPOConfig, state: PPOState, key):
     """``num_steps`` steps of every environment, sampling the policy; returns the final
-    (env state, obs, normaliser, episode stats) and the (T, N) trajectory."""
+    (env state, obs, normaliser, episode stats, memory, episode starts) and the (T, N)
+    trajectory. Its ``obs`` are the actor's MLP inputs (for the GRU the raw observations, with
+    the hidden states entering each step and the episode starts) and its ``final_obs`` the
+    critic's inputs for each step's next observation in the same episode."""
     params, hyper = state.params, state.hyper
     step_envs = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+    gru = config.memory == "gru"
 
     def one_step(carry, step_key):
-        env_state, obs, normalizer, episodes = carry
+        env_state, obs, normalizer, episodes, memory_in, start = carry
         k_act, k_env = jax.random.split(step_key)
-        mean, log_std = actor_distribution(params, obs)
+        memory, actor_in, critic_in = read_memory(config, params, memory_in, obs, start)
+        mean, log_std = actor_distribution(params, actor_in)
         action = mean + jnp.exp(log_std) * jax.random.normal(k_act, mean.shape, mean.dtype)
         next_obs, env_state, reward, terminated, truncated, info = step_envs(
             jax.random.split(k_env, config.num_envs), env_state, action, env_params)
@@ -241,15 +416,21 @@ def rollout(env: AttitudeEnv, env_params: EnvParams, config: PPOConfig, state: P
             reward, terminated, truncated, hyper.gamma, config.normalize_reward,
             config.return_reset_on_truncation)
         episodes, finished_return, finished_length = episodes.step(reward, done)
-        record = {"obs": obs, "action": action,
+        final_obs = finite_obs(info["final_obs"])
+        record = {"obs": obs if gru else actor_in, "action": action,
                   "log_prob": normal_log_prob(action, mean, log_std),
-                  "value": value(params, obs), "reward": train_reward,
+                  "value": value(params, critic_in), "reward": train_reward,
                   "terminated": terminated, "done": done,
-                  "final_obs": finite_obs(info["final_obs"]),
+                  "final_obs": read_memory(config, params, memory, final_obs,
+                                           jnp.zeros_like(done))[2],
                   "finished_return": finished_return, "finished_length": finished_length}
-        return (env_state, next_obs, normalizer, episodes), record
+        if gru:
+            record.update(start=start, memory_in=memory_in)
+        next_start = () if config.memory == "none" else done
+        return (env_state, next_obs, normalizer, episodes, memory, next_start), record
 
-    carry = (state.env_state, state.obs, state.normalizer, state.episodes)
+    carry = (state.env_state, state.obs, state.normalizer, state.episodes, state.memory,
+             state.episode_start)
     return jax.lax.scan(one_step, carry, jax.random.split(key, config.num_steps))
 
 
@@ -257,30 +438,38 @@ def make_trainer(config: PPOConfig, env_params: EnvParams, env: AttitudeEnv = At
     """PPO as a `Trainer`: each iteration a rollout, GAE and the epochs of minibatch steps."""
     config.validate()
     num_updates = config.num_updates
-    periodic_eval = make_periodic_eval(POLICY, env_params, config.eval_targets, config.eval_steps)
+    policy = policy_for(config)
+    periodic_eval = make_periodic_eval(policy, env_params, config.eval_targets, config.eval_steps)
+    gru = config.memory == "gru"
+    forward = recurrent if gru else feedforward
 
     def init(key, hyper: PPOHyper):
         hyper = model_hyper(key, hyper)
         k_params, k_env, k_state = jax.random.split(key, 3)
         params = init_params(k_params, config)
         obs, env_state = reset_envs(env, env_params, k_env, config.num_envs)
+        memory, episode_start = initial_memory(config, config.num_envs)
         state = PPOState(params=params,
                          opt_state=optimizer(hyper, hyper.learning_rate).init(params),
                          env_state=env_state, obs=obs,
                          normalizer=RewardNormalizer.create(config.num_envs),
-                         episodes=EpisodeStats.create(config.num_envs), key=k_state, hyper=hyper)
-        return state, periodic_eval(params["actor"])
+                         episodes=EpisodeStats.create(config.num_envs), key=k_state, hyper=hyper,
+                         memory=memory, episode_start=episode_start)
+        return state, periodic_eval(actor_params(config, params))
 
     def update(state: PPOState, index):
         hyper = state.hyper
         key, k_rollout, k_epochs = jax.random.split(state.key, 3)
-        (env_state, obs, normalizer, episodes), traj = rollout(env, env_params, config, state,
-                                                               k_rollout)
-        batch = training_batch(state.params, traj, obs, hyper)
+        (env_state, obs, normalizer, episodes, memory, episode_start), traj = rollout(
+            env, env_params, config, state, k_rollout)
+        last_critic_in = read_memory(config, state.params, memory, obs, episode_start)[2]
+        batch = (sequence_batch(state.params, traj, last_critic_in, hyper,
+                                config.sequence_length) if gru
+                 else training_batch(state.params, traj, last_critic_in, hyper))
         learning_rate = hyper.learning_rate * (1.0 - index / num_updates if config.anneal_lr
                                                else 1.0)
-        one_epoch = functools.partial(epoch, optimizer(hyper, learning_rate), hyper, batch,
-                                      config.num_minibatches)
+        one_epoch = functools.partial(epoch, optimizer(hyper, learning_rate), hyper, forward,
+                                      batch, config.num_minibatches)
         (params, opt_state), infos = jax.lax.scan(
             one_epoch, (state.params, state.opt_state),
             jax.random.split(k_epochs, config.update_epochs))
@@ -289,14 +478,16 @@ def make_trainer(config: PPOConfig, env_params: EnvParams, env: AttitudeEnv = At
         metrics = {**jax.tree.map(jnp.mean, infos),
                    "episode_return": episode_return, "episode_length": episode_length,
                    "reward_scale": normalizer.scale, "learning_rate": learning_rate,
-                   **maybe_evaluate(periodic_eval, params["actor"], index, config.eval_every,
-                                    num_updates - 1)}
+                   **maybe_evaluate(periodic_eval, actor_params(config, params), index,
+                                    config.eval_every, num_updates - 1)}
         state = state.replace(params=params, opt_state=opt_state, env_state=env_state, obs=obs,
-                              normalizer=normalizer, episodes=episodes, key=key)
+                              normalizer=normalizer, episodes=episodes, key=key, memory=memory,
+                              episode_start=episode_start)
         return state, metrics
 
-    return Trainer(init=init, update=update, policy_params=lambda s: s.params["actor"],
-                   policy=POLICY, num_iterations=num_updates,
+    return Trainer(init=init, update=update,
+                   policy_params=lambda s: actor_params(config, s.params),
+                   policy=policy, num_iterations=num_updates,
                    env_steps_per_iteration=config.batch_size, env_steps_init=0,
                    default_hyper=config.hyper)
 
@@ -308,7 +499,11 @@ def make_train(config: PPOConfig, env_params: EnvParams):
 
 AVP_CLIPS = (0.45, 0.45, 0.1)  # the paper's AVP reward clips for PPO (c_phi, c_theta, c_delta)
 
+PAPER_VARIANTS = registry.paper_variants("caps_lambda", AVP_CLIPS)
+# Ours: each paper variant with a memory, named "hist", "hist-caps", "gru-avp", ...
+MEMORY_VARIANTS = registry.memory_variants(PAPER_VARIANTS, {"hist": "history", "gru": "gru"})
+
 registry.register(registry.Algorithm(
-    name="ppo", config_type=PPOConfig, make_trainer=make_trainer,
-    policy=lambda config: POLICY, variants=registry.paper_variants("caps_lambda", AVP_CLIPS),
+    name="ppo", config_type=PPOConfig, make_trainer=make_trainer, policy=policy_for,
+    variants={**PAPER_VARIANTS, **MEMORY_VARIANTS}, table_variants=tuple(PAPER_VARIANTS),
     wind_variant="caps", description="PPO as the paper's CleanRL code ran it"))

@@ -67,6 +67,16 @@ def paper_variants(caps_setting: str, avp_clips: tuple) -> dict:
     return {"base": BASE, "caps": caps(caps_setting), "avp": avp(avp_clips)}
 
 
+def memory_variants(variants: Mapping[str, Variant], memories: Mapping[str, str],
+                    setting: str = "memory") -> dict:
+    """Ours: each of ``variants`` again per memory kind, ``setting`` = ``memories[prefix]``,
+    named ``prefix`` (for base) or ``prefix-variant`` ("gru", "gru-caps", ...)."""
+    return {(prefix if name == "base" else f"{prefix}-{name}"): dataclasses.replace(
+                variant, settings={**variant.settings, setting: memory},
+                description=f"ours: {memory} memory; {variant.description}")
+            for prefix, memory in memories.items() for name, variant in variants.items()}
+
+
 @dataclasses.dataclass(frozen=True)
 class Algorithm:
     name: str
