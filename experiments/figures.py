@@ -17,6 +17,14 @@ LEVELS = ("off", "light", "moderate", "severe")
 BAND_DEG = 5.0
 
 
+def save(fig, path: str) -> bool:
+    """Lay out, write and close ``fig``; True (a figure was written)."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
 def wind_bars(records: list, scenario: str, path: str, label: str = "",
               error_key: str = "rmse_sem", error_label: str = "SEM") -> bool:
     """Avg RMSE per controller and wind level, easy and medium panels, error bars from each
@@ -48,10 +56,7 @@ def wind_bars(records: list, scenario: str, path: str, label: str = "",
     axes[1].legend(fontsize=8)
     fig.suptitle(f"{scenario}: avg RMSE by wind level (bars ours ± {error_label}; one seed: "
                  f"± std over key sets; dashes paper){label}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return True
+    return save(fig, path)
 
 
 def trajectory(time_s, attitude, target, surfaces, path: str, title: str = "") -> None:
@@ -76,9 +81,7 @@ def trajectory(time_s, attitude, target, surfaces, path: str, title: str = "") -
     axes[2].grid(alpha=0.3)
     axes[2].legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
 
 
 def learning_curves(curves: dict, path: str, ylabel: str = "evaluation avg RMSE [rad]",
@@ -96,10 +99,7 @@ def learning_curves(curves: dict, path: str, ylabel: str = "evaluation avg RMSE 
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return True
+    return save(fig, path)
 
 
 def robustness_bars(records: list, path: str, label: str = "") -> bool:
@@ -108,7 +108,7 @@ def robustness_bars(records: list, path: str, label: str = "") -> bool:
     the airframes' "off" is the nominal airframe), error bars the SEM over seeds; dashes the
     paper's PID and PPO under gusts. False if no run flew perturbed airframes."""
     from experiments.paper_values import GUSTS
-    from experiments.tables import robustness_runs
+    from experiments.tables import robustness_record, robustness_runs
     runs = robustness_runs(records)
     if not runs:
         return False
@@ -116,17 +116,11 @@ def robustness_bars(records: list, path: str, label: str = "") -> bool:
     width = 0.8 / len(runs)
     for row, scenario in enumerate(("gusts", "airframes")):
         for ax, refs in zip(axes[row], ("easy", "medium")):
-            for i, (controller, variant, train) in enumerate(runs):
+            for i, run in enumerate(runs):
                 x = np.arange(len(LEVELS)) + (i - (len(runs) - 1) / 2) * width
-                found = [next((r for r in records if r["controller"] == controller
-                               and r["variant"] == variant and r["train_scenario"] == train
-                               and r["refs"] == refs and r["level"] == level
-                               and r["scenario"] == scenario), None)
-                         if not (scenario == "airframes" and level == "off") else
-                         next((r for r in records if r["controller"] == controller
-                               and r["variant"] == variant and r["train_scenario"] == train
-                               and r["refs"] == refs and r["scenario"] == "nominal"), None)
+                found = [robustness_record(records, run, scenario, level, refs)
                          for level in LEVELS]
+                controller, variant, train = run
                 ax.bar(x, [np.nan if r is None else r["rmse"] for r in found], width,
                        yerr=[0.0 if r is None else r.get("rmse_sem") or 0.0 for r in found],
                        capsize=2, label=f"{controller}/{variant} ({train})")
@@ -141,7 +135,4 @@ def robustness_bars(records: list, path: str, label: str = "") -> bool:
     axes[0][1].legend(fontsize=7, ncol=2)
     fig.suptitle(f"robustness (ours, beyond the paper): bars ours ± SEM over seeds, dashes "
                  f"the paper{label}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return True
+    return save(fig, path)

@@ -171,13 +171,18 @@ def robustness_runs(records: list) -> list:
     return sorted(runs, key=lambda run: (run[0] != "pid", run))
 
 
-def robustness_cell(records, run, scenario, level, refs):
-    """Ours for one setting, mean ± SEM (one seed: ± std over key sets); airframes at "off"
-    are the run's no-wind record."""
+def robustness_record(records, run, scenario, level, refs):
+    """A run's record of one setting (None if not flown); airframes at "off" are its no-wind
+    record."""
     if scenario == "airframes" and level == "off":
         scenario = "nominal"
-    r = find(records, controller=run[0], variant=run[1], train_scenario=run[2],
-             scenario=scenario, level=level, refs=refs)
+    return find(records, controller=run[0], variant=run[1], train_scenario=run[2],
+                scenario=scenario, level=level, refs=refs)
+
+
+def robustness_cell(records, run, scenario, level, refs):
+    """Ours for one setting, mean ± SEM (one seed: ± std over key sets)."""
+    r = robustness_record(records, run, scenario, level, refs)
     return "-" if r is None else fmt_mean_sem(r["rmse"], r.get("rmse_sem") or r.get("rmse_spread"),
                                               3)
 

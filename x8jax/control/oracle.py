@@ -78,11 +78,13 @@ class OracleMemory:
 
 
 def oracle_params(config: OracleConfig, env_params: EnvParams) -> OracleParams:
-    """The planner's simulator: ``env_params`` without wind (the oracle knows the airframe)."""
+    """The planner's simulator: ``env_params`` without wind, on the nominal airframe (the
+    oracle knows the X8 it was designed for, not an episode's perturbation of it)."""
     del config
     still = make_params("nominal")
     return OracleParams(env_params=env_params.replace(
-        wind=still.wind, turbulence=False, gusts=False))
+        wind=still.wind, turbulence=False, gusts=False, airframe_scale=still.airframe_scale,
+        randomize_airframe=False))
 
 
 def simulator_model(env_params: EnvParams, unravel) -> ModelFunctions:
