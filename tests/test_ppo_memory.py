@@ -110,6 +110,13 @@ def test_memory_variants_are_registered_beside_the_papers():
     assert ppo_algorithm.policy(config) is ppo.policy_for(config)
 
 
+def test_every_variant_is_valid_at_every_preset():
+    ppo_algorithm = registry.get("ppo")
+    for preset in ppo.PPOConfig.PRESETS:
+        for variant in ppo_algorithm.variants:
+            ppo_algorithm.config(preset, variant).validate()
+
+
 def test_memory_settings_are_checked():
     with pytest.raises(ValueError, match="unknown memory 'lstm'"):
         ppo.PPOConfig.preset("tiny", memory="lstm")

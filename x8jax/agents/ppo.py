@@ -94,7 +94,7 @@ class PPOConfig(PresetConfig):
         "fast": {},
         # About a fifth of the paper's budget: a few minutes for 2 seeds on a 2-core CPU.
         "quick": {"num_steps": 1024, "total_timesteps": 153_600, "eval_every": 5,
-                  "eval_steps": 500},
+                  "eval_steps": 500, "sequence_length": 64},  # a GRU's 96 sequences, 32 batches
         # Seconds: smoke runs of the whole pipeline (tests); the policy barely moves.
         "tiny": {"num_envs": 2, "num_steps": 128, "total_timesteps": 2 * 128 * 8,
                  "num_minibatches": 2, "update_epochs": 2, "eval_every": 4, "eval_targets": 1,
