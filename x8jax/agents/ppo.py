@@ -85,7 +85,10 @@ class PPOConfig(PresetConfig):
     memory: str = "none"
     history_length: int = 8  # observations stacked by memory="history" (80 ms at 100 Hz)
     gru_size: int = 64  # GRU hidden state
-    sequence_length: int = 128  # GRU training sequences; divides num_steps
+    # GRU training sequences (divides num_steps): 32 steps (0.32 s) of backpropagation through
+    # time; the state carries on from the rollout beyond them. The GRU's steps are sequential,
+    # so the update's time grows with the length (docs/robustness.md).
+    sequence_length: int = 32
     hyper: PPOHyper = PPOHyper()
 
     PRESETS = {
@@ -94,7 +97,7 @@ class PPOConfig(PresetConfig):
         "fast": {},
         # About a fifth of the paper's budget: a few minutes for 2 seeds on a 2-core CPU.
         "quick": {"num_steps": 1024, "total_timesteps": 153_600, "eval_every": 5,
-                  "eval_steps": 500, "sequence_length": 64},  # a GRU's 96 sequences, 32 batches
+                  "eval_steps": 500},
         # Seconds: smoke runs of the whole pipeline (tests); the policy barely moves.
         "tiny": {"num_envs": 2, "num_steps": 128, "total_timesteps": 2 * 128 * 8,
                  "num_minibatches": 2, "update_epochs": 2, "eval_every": 4, "eval_targets": 1,
@@ -297,9 +300,11 @@ def recurrent(params, batch):
     (sequences, steps)); CAPS compares each step's mean with the next one's in its sequence,
     counting zero where the next step starts an episode or the sequence ends."""
     obs, start = (jnp.swapaxes(batch[k], 0, 1) for k in ("obs", "start"))  # time major
-    actor_h, critic_h = batch["memory_in"]
-    actor_in = gru_sequence(params["actor_memory"], actor_h, obs, start)
-    critic_in = gru_sequence(params["critic_memory"], critic_h, obs, start)
+    both = jax.tree.map(lambda a, c: jnp.stack([a, c]), params["actor_memory"],
+                        params["critic_memory"])
+    # One scan for both networks (a leading axis of 2): half the sequential steps.
+    actor_in, critic_in = jax.vmap(gru_sequence, in_axes=(0, 0, None, None))(
+        both, jnp.stack(batch["memory_in"]), obs, start)
     mean, log_std = actor_distribution(params, jnp.swapaxes(actor_in, 0, 1))
     same_episode = ~batch["start"][:, 1:, None]
     change = jnp.where(same_episode, (mean[:, :-1] - mean[:, 1:]) ** 2, 0.0)
