@@ -217,8 +217,10 @@ def robustness_tables(records: list) -> str:
         paper = {"gusts": GUSTS, "turbulence": TURBULENCE}.get(scenario)
         for controller in ("pid", "ppo") if paper else ():
             values = paper[controller]
+            trained = controller != "pid"
             blocks.append(f"| paper {controller} | {WIND_VARIANT[controller]} | "
-                          f"{'-' if controller == 'pid' else scenario + '_mix'} | 5 | " + " | ".join(
+                          f"{scenario + '_mix' if trained else '-'} | {5 if trained else '-'} | "
+                          + " | ".join(
                               f"{values['easy'][i]:.3f} / {values['medium'][i]:.3f}"
                               for i in range(len(LEVELS))) + " |")
     return "\n".join(blocks)

@@ -50,7 +50,8 @@ def test_robustness_tables_give_each_run_its_own_row():
     airframes = text[text.index("Perturbed airframes"):]
     mix = next(line for line in airframes.splitlines() if "airframe_mix" in line)
     assert mix.split(" | ")[4].startswith("0.035")  # "off": the nominal-airframe record
-    assert "| paper pid | base | - | 5 | 0.023 / 0.061" in text
+    assert "| paper pid | base | - | - | 0.023 / 0.061" in text
+    assert "| paper ppo | caps | gusts_mix | 5 | 0.034 / 0.079" in text
     assert robustness_tables([r for r in RECORDS if r["scenario"] != "airframes"]) == ""
 
 
