@@ -122,7 +122,8 @@ def robustness_bars(records: list, path: str, label: str = "") -> bool:
                          for level in LEVELS]
                 controller, variant, train = run
                 ax.bar(x, [np.nan if r is None else r["rmse"] for r in found], width,
-                       yerr=[0.0 if r is None else r.get("rmse_sem") or 0.0 for r in found],
+                       yerr=[0.0 if r is None else r.get("rmse_sem") or r.get("rmse_spread") or 0.0
+                             for r in found],
                        capsize=2, label=f"{controller}/{variant} ({train})")
             if scenario == "gusts":
                 for controller, style in (("pid", "k_"), ("ppo", "r_")):
@@ -133,6 +134,6 @@ def robustness_bars(records: list, path: str, label: str = "") -> bool:
             ax.grid(axis="y", alpha=0.3)
         axes[row][0].set_ylabel("avg RMSE [rad]")
     axes[0][1].legend(fontsize=7, ncol=2)
-    fig.suptitle(f"robustness (ours, beyond the paper): bars ours ± SEM over seeds, dashes "
-                 f"the paper{label}")
+    fig.suptitle(f"robustness (ours, beyond the paper): bars ours ± SEM over seeds (one "
+                 f"seed: ± std over key sets), dashes the paper{label}")
     return save(fig, path)
