@@ -99,8 +99,8 @@ def robustness_runs(names, variants):
         forms = [f"{prefix}{c.wind_variant}" for prefix in MEMORY_PREFIXES
                  if f"{prefix}{c.wind_variant}" in c.algorithm.variants]
         forms = [v for v in forms if variants is None or v in variants]
-        runs += [Run(c.name, v, "nominal", ROBUSTNESS_EVALS) for v in forms[:1]
-                 if v == c.wind_variant]
+        if c.wind_variant in forms:  # the MLP without wind: what the mixes are compared with
+            runs.append(Run(c.name, c.wind_variant, "nominal", ROBUSTNESS_EVALS))
         runs += [Run(c.name, v, train, ROBUSTNESS_EVALS) for v in forms
                  for train in ROBUSTNESS_TRAINING]
     return runs
