@@ -312,6 +312,22 @@ def test_a_held_policy_decides_every_k_steps():
     assert held(counting, 1) is counting
 
 
+def test_a_held_policy_plans_only_on_decision_steps_under_vmap():
+    """Episodes vmapped (the evaluation) keep the decision a real `lax.cond`, not a select that
+    would plan every step: the step count is never batched."""
+    def rollout(key):
+        policy = held(Policy(init=lambda key: jnp.zeros(()),
+                             act=lambda p, s, obs, key: (jnp.tanh(obs[:ACTION_SIZE]) + s, s)), 2)
+
+        def step(state, obs):
+            action, state = policy.act(None, state, obs, key)
+            return state, action
+        return jax.lax.scan(step, policy.init(key), jax.random.normal(key, (4, OBS_SIZE)))[1]
+
+    jaxpr = str(jax.make_jaxpr(jax.vmap(rollout))(jax.random.split(jax.random.PRNGKey(0), 3)))
+    assert " cond[" in jaxpr
+
+
 def test_replayed_batch_starts_at_o0_then_holds_the_true_next_observations():
     config = TINY.replace(buffer_size=8, batch_size=256)
     i = jnp.arange(11.0)  # the ring wraps: it holds transitions 3..10

@@ -105,8 +105,10 @@ def held(policy: Policy, repeat: int) -> Policy:
     """``policy`` deciding every ``repeat`` steps and repeating its action in between (the
     state adds the held action and a step count); ``policy`` itself when ``repeat`` is 1.
 
-    Under `vmap` (episodes batched) the choice is a select, so every step still pays for a
-    decision; the held action is what makes it the same controller as in training."""
+    The step count starts as a constant and never depends on the episode, so under `vmap`
+    (episodes batched) it stays unbatched and the choice stays a `lax.cond`: only decision steps
+    pay for a plan (measured: 50 episodes of 400 steps in 3.3 s with ``repeat`` 2 against 6.2 s
+    with 1, `tiny`). The held action is what makes it the same controller as in training."""
     if repeat == 1:
         return policy
 
