@@ -3,8 +3,9 @@
 
 ``run`` takes ``--set KEY=VALUE`` (repeatable) to override one field of the trained algorithms'
 preset configs (``ALGO.KEY=VALUE`` for one algorithm), ``--devices N`` to split each training's
-models over N local devices, and ``--coordinator HOST:PORT --num-processes P --process-id I``
-to train across hosts with `jax.distributed` (docs/scaling.md).
+models over N local devices, ``--block-size B`` to train them in blocks of B (the same bits on
+any device count), and ``--coordinator HOST:PORT --num-processes P --process-id I`` to train
+across hosts with `jax.distributed` (docs/scaling.md).
 """
 
 from __future__ import annotations
@@ -53,6 +54,10 @@ def main(argv=None) -> int:
                           "--set ppo.learning_rate=1e-3")
     run.add_argument("--devices", type=int, default=None,
                      help="local devices each training's models are split over (default: all)")
+    run.add_argument("--block-size", type=int, default=None,
+                     help="train the models in blocks of this many, one program per device, "
+                          "for the same bits on any number of devices and hosts (default: one "
+                          "program over all devices; docs/scaling.md)")
     run.add_argument("--coordinator", default=None, metavar="HOST:PORT",
                      help="train across processes/hosts: process 0's address, given to "
                           "jax.distributed.initialize (docs/scaling.md)")
@@ -116,7 +121,8 @@ def main(argv=None) -> int:
             return 0
         if args.preset not in PRESETS:
             raise ValueError(f"unknown preset {args.preset!r}; choose one of {sorted(PRESETS)}")
-        start_processes(args.coordinator, args.num_processes, args.process_id, args.devices)
+        start_processes(args.coordinator, args.num_processes, args.process_id, args.devices,
+                        args.block_size)
         algos, variants = csv_list(args.algos), csv_list(args.variants)
         runs = expand(args.sweep, algos, variants)
         overrides = parse_overrides(args.settings, runs, args.preset)
@@ -203,9 +209,10 @@ def typed_value(item: str, current, text: str):
     return value
 
 
-def start_processes(coordinator, num_processes, process_id, devices) -> None:
+def start_processes(coordinator, num_processes, process_id, devices, block_size=None) -> None:
     """Join a `jax.distributed` group when ``coordinator`` is given (before JAX starts its
-    backends), then fix the local devices each training's models are split over."""
+    backends), then fix the local devices each training's models are split over and the block
+    size they are trained in."""
     from x8jax.agents import sharding
     if coordinator is None and (num_processes is not None or process_id is not None):
         raise ValueError("--num-processes and --process-id need --coordinator HOST:PORT")
@@ -220,6 +227,7 @@ def start_processes(coordinator, num_processes, process_id, devices) -> None:
         import jax
         jax.distributed.initialize(coordinator, num_processes, process_id)
     sharding.set_default_devices(devices)
+    sharding.set_default_block_size(block_size)
 
 
 def list_sweeps(names, presets) -> None:

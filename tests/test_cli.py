@@ -65,6 +65,9 @@ def test_device_and_process_options_are_checked_before_any_work(capsys, tmp_path
     assert main(["run", "pid", "--coordinator", "127.0.0.1:1", "--num-processes", "2",
                  "--process-id", "2", "--out", out]) == 2
     assert "--process-id must be from 0 to 1, got 2" in capsys.readouterr().err
+    assert main(["run", "pid", "--block-size", "0", "--out", out]) == 2
+    assert "block size must be a positive integer (models per block) or None, got 0" in (
+        capsys.readouterr().err)
     assert not any((tmp_path / "never").iterdir())  # nothing was written
 
 

@@ -39,16 +39,19 @@ def stop_after(calls: int):
     return progress
 
 
-def test_training_resumes_from_its_last_chunk_with_the_same_bits(tmp_path):
+@pytest.mark.parametrize("block_size", [None, 1])
+def test_training_resumes_from_its_last_chunk_with_the_same_bits(tmp_path, block_size):
+    """Over the mesh and in blocks of one model (`sharding.BlockPlacement`)."""
     trainer = ppo.make_trainer(ppo.PPOConfig.preset("tiny"), make_params("nominal", max_steps=300))
-    reference, _ = run_training(trainer, KEYS, progress=None, chunk=2)
+    reference, _ = run_training(trainer, KEYS, progress=None, chunk=2, block_size=block_size)
     path = str(tmp_path / "training.npz")
     with pytest.raises(Interrupted):
         run_training(trainer, KEYS, progress=stop_after(2), print_every_s=0.0, chunk=2,
-                     checkpoint=path)
+                     checkpoint=path, block_size=block_size)
     with np.load(path) as saved:  # two chunks of two iterations were saved
         assert json.loads(saved["position"].tobytes()) == {"next_iteration": 4}
-    resumed, timing = run_training(trainer, KEYS, progress=None, chunk=3, checkpoint=path)
+    resumed, timing = run_training(trainer, KEYS, progress=None, chunk=3, checkpoint=path,
+                                   block_size=block_size)
     assert timing["resumed_from"] == 4
     for a, b in zip(jax.tree.leaves(reference), jax.tree.leaves(resumed)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

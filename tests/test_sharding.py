@@ -2,16 +2,19 @@
 
 Forced host devices (``--xla_force_host_platform_device_count``) must be set before JAX starts,
 so the trainings run in subprocesses, one per algorithm, which save their results for the
-test to compare. What holds bit for bit: a seed's result does not depend on how many devices
-share the batch, or on padding, as long as each device holds the same number of models. What
-does not: XLA compiles a program per per-device batch size (and one for a single device,
-unpartitioned), and on this CPU it picks reductions by shape (tree reductions, YNNPACK
-offload), so 4 seeds on 1, 2 and 4 devices (4, 2 and 1 models per device) agree only to float
-rounding (docs/scaling.md); so do two `jax.distributed` processes and one process. Those
-agreements are checked with their tolerance stated.
+test to compare.
 
-The subprocess tests compile every algorithm's tiny preset several times (minutes on 2 cores),
-beyond the suite's budget, so they are marked ``slow`` and run with ``pytest -m slow``.
+In blocks (`BlockPlacement`, ``--block-size``) every block of models runs the same compiled
+program on whatever device it lands, so 4 seeds on 1, 2 and 4 devices, and on two
+`jax.distributed` processes, give the same bits. The default run checks it for PPO `tiny` (one
+compilation per device); SAC's and TD-MPC2's checks compile minutes more and are ``slow``.
+
+Over a mesh (`MeshPlacement`, the default: one SPMD program) a seed's result does not depend
+on padding or on which device trained it as long as each device holds the same number of
+models. Across other numbers of models per device XLA compiles other programs (and one for a
+single device, unpartitioned), and on this CPU it picks reductions by shape, so they agree only
+to float rounding (docs/scaling.md). Those subprocess tests compile every algorithm several more
+times, so they are marked ``slow`` and run with ``pytest -m slow``.
 """
 
 import os
@@ -45,9 +48,12 @@ TRAIN = textwrap.dedent("""
     algorithm, out = registry.get(sys.argv[1]), sys.argv[2]
     trainer = algorithm.make_trainer(algorithm.config("tiny"), make_params("nominal"))
     keys = jnp.stack([jax.random.PRNGKey(s) for s in registry.model_seeds(4)])
-    for n, devices in (map(int, run.split("x")) for run in sys.argv[3:]):
-        result, _ = run_training(trainer, keys[:n], progress=None, devices=devices)
-        np.savez(f"{out}/{n}x{devices}.npz", **named_leaves(result))
+    for run in sys.argv[3:]:  # NxD (a mesh) or NxDbB (blocks of B)
+        sizes, _, block = run.partition("b")
+        n, devices = map(int, sizes.split("x"))
+        result, _ = run_training(trainer, keys[:n], progress=None, devices=devices,
+                                 block_size=int(block) if block else None)
+        np.savez(f"{out}/{run}.npz", **named_leaves(result))
 """)
 
 TWO_PROCESSES = textwrap.dedent("""
@@ -60,6 +66,7 @@ TWO_PROCESSES = textwrap.dedent("""
     from x8jax import make_params
     from x8jax.agents import sharding
 
+    sharding.set_default_block_size(1)
     ppo = get_controller("ppo")
     setup = ppo.setup("base", "tiny", make_params("nominal"), 4)
     params, extras, curves = train_agent(ppo, setup, "base", f"{out}/run", print)
@@ -102,27 +109,63 @@ def assert_bitwise(a: dict, b: dict):
         np.testing.assert_array_equal(a[name], b[name], strict=True, err_msg=name)
 
 
-# Seeds x devices per algorithm: 4 x 4 and 2 x 2 are two compilations (3 x 4 reuses 4 x 4's);
-# 4 x 1 (one more) for PPO only, to keep the suite's budget.
-RUNS = {"ppo": ("4x4", "3x4", "2x2", "4x1"), "sac": ("4x4", "3x4", "2x2"),
-        "tdmpc2": ("4x4", "3x4", "2x2")}
+# Seeds x devices per algorithm over a mesh: 4 x 4 and 2 x 2 are two compilations (3 x 4 reuses
+# 4 x 4's); 4 x 1 (one more) for PPO only.
+MESH_RUNS = {"ppo": ("4x4", "3x4", "2x2", "4x1"), "sac": ("4x4", "3x4", "2x2"),
+             "tdmpc2": ("4x4", "3x4", "2x2")}
+# In blocks of 1: one compilation per device, 4 in all (1 and 2 devices reuse 4's first ones).
+BLOCK_RUNS = ("4x1b1", "4x2b1", "4x4b1")
 
 
-@pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    """Every algorithm's tiny preset trained as `RUNS` says, each algorithm in its own
-    subprocess (two at a time on 2 cores); ``{name: {"NseedsxD": {leaf: array}}}``."""
-    out = tmp_path_factory.mktemp("sharding")
+def train_all(out, runs: dict) -> dict:
+    """Every algorithm's tiny preset trained as ``runs`` says, each algorithm in its own
+    subprocess (two at a time on 2 cores); ``{name: {run: {leaf: array}}}``."""
     results = {}
     for batch in (("ppo", "sac"), ("tdmpc2",)):
         running = {}
         for name in batch:
             (out / name).mkdir()
-            running[name] = run_python(TRAIN, name, out / name, *RUNS[name])
+            running[name] = run_python(TRAIN, name, out / name, *runs[name])
         for name, process in running.items():
             finish(process)
             results[name] = {path.stem: load(path) for path in (out / name).glob("*.npz")}
     return results
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    return train_all(tmp_path_factory.mktemp("mesh"), MESH_RUNS)
+
+
+def train_one(out, name: str, runs) -> dict:
+    """``name``'s tiny preset trained as ``runs`` says in a subprocess: ``{run: {leaf: array}}``."""
+    (out / name).mkdir()
+    finish(run_python(TRAIN, name, out / name, *runs))
+    return {path.stem: load(path) for path in (out / name).glob("*.npz")}
+
+
+@pytest.fixture(scope="module")
+def ppo_in_blocks(tmp_path_factory):
+    return train_one(tmp_path_factory.mktemp("blocks"), "ppo", BLOCK_RUNS)
+
+
+def assert_same_bits_on_1_2_and_4_devices(runs: dict):
+    assert runs["4x1b1"] and all(x.shape[0] == 4 for x in runs["4x1b1"].values())
+    assert_bitwise(runs["4x1b1"], runs["4x2b1"])
+    assert_bitwise(runs["4x1b1"], runs["4x4b1"])
+
+
+def test_blocks_give_the_same_bits_on_1_2_and_4_devices(ppo_in_blocks):
+    """PPO, 4 seeds in blocks of 1 on 1, 2 and 4 devices: every parameter, metric and
+    untrained evaluation identical."""
+    assert_same_bits_on_1_2_and_4_devices(ppo_in_blocks)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["sac", "tdmpc2"])
+def test_blocks_give_the_same_bits_on_1_2_and_4_devices_for_sac_and_tdmpc2(tmp_path, name):
+    """The same for SAC and TD-MPC2 (measured: passes; minutes of compiling on 2 cores)."""
+    assert_same_bits_on_1_2_and_4_devices(train_one(tmp_path, name, BLOCK_RUNS))
 
 
 @pytest.mark.slow
@@ -148,29 +191,24 @@ def test_other_models_per_device_agree_to_float_rounding_only(trained):
                                    equal_nan=True, err_msg=leaf)
 
 
-@pytest.mark.slow
-def test_two_processes_train_the_seeds_one_process_trains(trained, tmp_path):
+def test_two_processes_train_the_seeds_one_process_trains(ppo_in_blocks, tmp_path):
     """Two processes on the loopback address (gloo collectives), 2 devices each, train 4 PPO
-    seeds through the sweeps' `train_agent`: process 0 ends with every seed, each saving its
-    own progress. They match one process on 4 devices (1 model per device either way) to
-    float rounding, not bit for bit: measured up to 2.6e-9 on the first layer's bias after 8
-    iterations (the compilation under `jax.distributed` rounds differently; not isolated)."""
+    seeds in blocks of 1 through the sweeps' `train_agent`: process 0 ends with every seed,
+    each process saving its own progress, bit for bit what one process on 4 devices trains."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     processes = [run_python(TWO_PROCESSES, i, port, tmp_path) for i in (0, 1)]
     outputs = [finish(p) for p in processes]
-    assert "devices: 2 cpu device(s) x 2 host process(es)" in outputs[0]
+    assert "devices: 2 cpu device(s) x 2 host process(es), in blocks of 1 model(s)" in outputs[0]
     assert "[process 1/2]" in outputs[1]
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [
         "training-process0-of-2.npz", "training-process1-of-2.npz"]
     together = load(tmp_path / "two-processes.npz")
-    one_process = trained["ppo"]["4x4"]
+    one_process = ppo_in_blocks["4x4b1"]
     assert any(name.startswith("['policy_params']") for name in together)
-    for name, value in together.items():
-        assert value.shape == one_process[name].shape and value.shape[0] == 4, name
-        np.testing.assert_allclose(value, one_process[name], rtol=1e-2, atol=1e-3,
-                                   equal_nan=True, err_msg=name)
+    assert all(value.shape[0] == 4 for value in together.values())
+    assert_bitwise(together, {name: one_process[name] for name in together})
 
 
 def test_helpers_pad_place_and_split_blocks():
@@ -191,3 +229,23 @@ def test_helpers_pad_place_and_split_blocks():
             sharding.model_mesh(bad)
     with pytest.raises(ValueError, match=r"same number of models, got \[2, 3\]"):
         sharding.shard_models({"a": jnp.zeros(3), "b": jnp.zeros(2)}, mesh)
+
+
+def test_block_placement_pads_maps_and_gathers_in_model_order():
+    place = sharding.placement(1, block_size=2)
+    assert isinstance(place, sharding.BlockPlacement)
+    assert isinstance(sharding.placement(1), sharding.MeshPlacement)
+    tree = {"a": jnp.arange(10.0).reshape(5, 2)}
+    blocks = place.place(tree)
+    assert [b["a"].shape for b in blocks] == [(2, 2)] * 3  # 5 models -> 6, one padding copy
+    doubled = place.map(lambda t, k: {"a": t["a"] * k}, blocks, replicated=(2.0,))
+    gathered = place.gather(doubled)
+    np.testing.assert_array_equal(gathered["a"][:5], 2 * tree["a"])
+    np.testing.assert_array_equal(gathered["a"][5], 2 * tree["a"][4])
+    assert place.shapes(blocks)["a"].shape == (6, 2)
+    first, second = place.split(place.map(lambda t: (t["a"], -t["a"]), blocks), 2)
+    np.testing.assert_array_equal(place.gather(second), -place.gather(first))
+    assert sharding.describe(block_size=2).endswith(", in blocks of 2 model(s)")
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match=r"block size must be a positive integer"):
+            sharding.placement(1, block_size=bad)

@@ -145,7 +145,8 @@ def host_loop_programs(trainer: Trainer, mesh=None):
 
 def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None = print,
                  label: str = "train", print_every_s: float = 15.0, chunk: int | None = None,
-                 checkpoint: str | None = None, devices: int | None = None):
+                 checkpoint: str | None = None, devices: int | None = None,
+                 block_size: int | None = None):
     """Train every (key, hyper) pair at once from a host loop with progress lines.
 
     ``keys`` (n, 2); ``hyper`` a batch with leading axis n, or None for the config's values.
@@ -157,8 +158,10 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
     iteration this call resumed from. A progress line gives the rate since the previous line
     (env-steps/s, or iterations/s over iterations that stepped no environment) and an ETA.
     The models are split over ``devices`` local devices (default: all; `sharding`), padded to
-    a multiple of them; the result and the checkpoint hold no padding, so a run resumes on
-    any device count.
+    a multiple of them; with ``block_size`` B (default: `sharding.set_default_block_size`'s)
+    they are trained in blocks of B by one program per device instead, which gives the same
+    bits on any device count (`sharding.BlockPlacement`). The result and the checkpoint hold
+    no padding, so a run resumes on any device count.
 
     After every chunk the state's float leaves and the chunk's metrics are checked on device
     (one reduction per leaf, one transfer): a non-finite state value or an infinite metric
@@ -169,37 +172,46 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
     n, total = keys.shape[0], trainer.num_iterations
     chunk = max(1, total // 20) if chunk is None else chunk
     hyper = broadcast_hyper(trainer.default_hyper, n) if hyper is None else hyper
-    mesh = sharding.model_mesh(devices)
+    place = sharding.placement(devices, block_size)
+    mesh = place.mesh if isinstance(place, sharding.MeshPlacement) else None
     init, allocate, run = host_loop_programs(trainer, mesh)
     say = progress or (lambda *_: None)
     start = time.time()
-    state, eval_untrained = init(*sharding.shard_models((keys, hyper), mesh))
-    metrics = allocate(state)
+    placed_keys, placed_hyper = place.split(place.place((keys, hyper)), 2)
+    state, eval_untrained = place.split(place.map(init, placed_keys, placed_hyper), 2)
+    metrics = place.map(allocate, state)
     resumed_from = 0
     saved = None if checkpoint is None else load_progress(
-        checkpoint, sharding.unpadded_like((state, metrics, eval_untrained), n))
+        checkpoint,
+        sharding.unpadded_like(place.shapes(place.join(state, metrics, eval_untrained)), n))
     if saved is not None:
         progress_so_far, position = saved
-        state, metrics, eval_untrained = sharding.shard_models(progress_so_far, mesh)
+        state, metrics, eval_untrained = place.split(place.place(progress_so_far), 3)
         resumed_from = position["next_iteration"]
         say(f"{label}: resumed from {checkpoint} at iteration {resumed_from}/{total}")
-    jax.block_until_ready(state)
+    jax.block_until_ready((state, metrics))
     init_s = time.time() - start
     last_print, first_done, first_stop = start, None, resumed_from
     window = None  # (time, iteration) the next line's rate counts from: after the first call
     for begin in range(resumed_from, total, chunk):
         stop = min(begin + chunk, total)
-        state, metrics = run(state, metrics, jnp.asarray(begin, jnp.int32),
-                             jnp.asarray(stop, jnp.int32))
-        _raise_if_nonfinite(state, metrics, begin, stop, keys, label)
+        state, metrics = place.split(place.map(
+            run, state, metrics,
+            replicated=(jnp.asarray(begin, jnp.int32), jnp.asarray(stop, jnp.int32))), 2)
+        flags = place.gather(place.map(_nonfinite_flags, state, metrics,
+                                       replicated=(begin, stop)))
+        _raise_if_nonfinite(place.shapes(state), place.shapes(metrics), flags, begin, stop,
+                            keys, label)
         if checkpoint is not None:
-            save_progress(checkpoint, sharding.unpad((state, metrics, eval_untrained), n),
-                          {"next_iteration": stop})
+            save_progress(checkpoint, sharding.unpad(
+                place.gather(place.join(state, metrics, eval_untrained)), n),
+                {"next_iteration": stop})
         now = time.time()
         if first_done is None:
             first_done, first_stop, window = now, stop, (now, stop)
         if now - last_print >= print_every_s or stop == total:
-            latest = jax.device_get(jax.tree.map(lambda m: m[:n, stop - 1], metrics))
+            latest = jax.device_get(jax.tree.map(lambda m: m[:n, stop - 1],
+                                                 place.gather(metrics)))
             say(f"{label}: iteration {stop}/{total}, {trainer.env_steps_after(stop):,} env steps "
                 f"x {n} model(s), {_rate_text(trainer, n, window[1], stop, now - window[0])}, "
                 f"{now - start:.0f} s elapsed"
@@ -214,9 +226,15 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
               "env_steps_per_s": ((trainer.total_env_steps - trainer.env_steps_after(first_stop))
                                   * n / (end - first_done) if total > first_stop
                                   else float("nan"))}
-    result = {"policy_params": jax.vmap(trainer.policy_params)(state), "metrics": metrics,
-              "eval_untrained": eval_untrained}
+    result = {"policy_params": place.gather(place.map(_policy_params(trainer), state)),
+              "metrics": place.gather(metrics), "eval_untrained": place.gather(eval_untrained)}
     return sharding.unpad(result, n), timing
+
+
+@functools.lru_cache(maxsize=16)
+def _policy_params(trainer: Trainer):
+    """The models' policy parameters from a batch of trainer states (jitted, cached)."""
+    return jax.jit(jax.vmap(trainer.policy_params))
 
 
 def _rate_text(trainer: Trainer, n: int, begin: int, stop: int, seconds: float) -> str:
@@ -260,10 +278,12 @@ def _nonfinite_flags(state, metrics, begin, stop):
     return jnp.stack(flags, axis=1)
 
 
-def _raise_if_nonfinite(state, metrics, begin: int, stop: int, keys, label: str) -> None:
+def _raise_if_nonfinite(state, metrics, flags, begin: int, stop: int, keys,
+                        label: str) -> None:
     """Raise FloatingPointError naming the models, keys, iterations and leaves that went
-    non-finite in the chunk begin ... stop - 1 (see `_nonfinite_flags`)."""
-    flags = np.asarray(jax.device_get(_nonfinite_flags(state, metrics, begin, stop)))[:len(keys)]
+    non-finite in the chunk begin ... stop - 1 (``flags``: `_nonfinite_flags` of every model;
+    ``state`` and ``metrics`` give the leaves' names and dtypes, shapes are enough)."""
+    flags = np.asarray(jax.device_get(flags))[:len(keys)]
     if not flags.any():
         return
     names = [f"state{jax.tree_util.keystr(path)}" for path, x in

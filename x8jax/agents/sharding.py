@@ -11,9 +11,24 @@ crosses devices during training.
 * Several hosts (``jax.distributed``): `process_block` gives each process a contiguous block of
   the models, which it trains on its own devices as above; `gather_blocks` puts the blocks back
   together on every process (one all-gather at the end), where process 0 (`is_writer`) writes.
+
+Two placements, one host loop (`common.run_training` sees only `place`, `map`, `gather`):
+
+* `MeshPlacement` (the default): one SPMD program over the mesh, compiled once. A seed's bits
+  depend on how many models each device holds, because XLA compiles a program per per-device
+  shape (docs/scaling.md).
+* `BlockPlacement` (``block_size`` B, the command line's ``--block-size``): the models are cut
+  into blocks of B, and one unpartitioned program trains each block on a device in turn
+  (blocks i, i + D, ... on device i; one host thread per device, so the devices run side by
+  side). Every block runs the same compiled program whatever the device count, so results are
+  bit-identical on 1, 2, 4, ... devices and across processes at the same B; the price is one
+  compilation per device used.
 """
 
 from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +37,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 AXIS = "models"
 _default_devices = None  # the command line's --devices; None: every local device
+_default_block_size = None  # the command line's --block-size; None: `MeshPlacement`
 
 
 def set_default_devices(num_devices: int | None) -> None:
@@ -29,6 +45,21 @@ def set_default_devices(num_devices: int | None) -> None:
     global _default_devices
     model_mesh(num_devices)  # checks the count
     _default_devices = num_devices
+
+
+def set_default_block_size(block_size: int | None) -> None:
+    """The block size `placement` uses when given none (the command line's ``--block-size``);
+    None: one SPMD program over the mesh."""
+    global _default_block_size
+    _default_block_size = check_block_size(block_size)
+
+
+def check_block_size(block_size):
+    if block_size is not None and (isinstance(block_size, bool) or not isinstance(
+            block_size, (int, np.integer)) or block_size < 1):
+        raise ValueError(f"block size must be a positive integer (models per block) or None, "
+                         f"got {block_size!r}")
+    return block_size
 
 
 def model_mesh(num_devices: int | None = None) -> Mesh:
@@ -118,8 +149,98 @@ def gather_blocks(tree, n: int):
     return unpad(multihost_utils.process_allgather(tree, tiled=True), n)
 
 
-def describe(num_devices: int | None = None) -> str:
+def describe(num_devices: int | None = None, block_size: int | None = None) -> str:
     """How many devices and hosts the models are split over, for setups and reports."""
     mesh = model_mesh(num_devices)
+    block_size = _default_block_size if block_size is None else check_block_size(block_size)
+    blocks = "" if block_size is None else f", in blocks of {block_size} model(s)"
     return (f"{mesh.size} {mesh.devices.flat[0].platform} device(s) x {process_count()} host "
-            f"process(es)")
+            f"process(es){blocks}")
+
+
+@dataclasses.dataclass(frozen=True)
+class MeshPlacement:
+    """The models' axis split over ``mesh``: a placed tree is one tree of global arrays."""
+
+    mesh: Mesh
+
+    def place(self, tree):
+        return shard_models(tree, self.mesh)
+
+    def map(self, fn, *placed, replicated=()):
+        """``fn(*placed, *replicated)``: ``fn`` is one of `programs`' (or any vmapped
+        function), so the models stay where they are."""
+        return fn(*placed, *replicated)
+
+    def split(self, placed, parts: int):
+        """A placed tuple of ``parts`` outputs as ``parts`` placed values."""
+        return tuple(placed)
+
+    def join(self, *placed):
+        """Placed values as one placed tuple (`split`'s inverse)."""
+        return placed
+
+    def gather(self, placed):
+        """Every model's rows, padding included (global arrays: nothing moves)."""
+        return placed
+
+    def shapes(self, placed):
+        return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), placed)
+
+
+@dataclasses.dataclass(frozen=True)
+class BlockPlacement:
+    """Blocks of ``block_size`` models, block i on ``devices[i % len(devices)]``: a placed tree
+    is the list of the blocks' trees. `map` runs a function on every block from one host thread
+    per device, which compiles (once per device) and dispatches there."""
+
+    devices: tuple
+    block_size: int
+
+    def place(self, tree):
+        n = {x.shape[0] for x in jax.tree.leaves(tree)}
+        if len(n) != 1:
+            raise ValueError(f"every leaf needs the same number of models, got {sorted(n)}")
+        size, b = padded_size(n.pop(), self.block_size), self.block_size
+        padded = pad(tree, size)
+        return [jax.device_put(jax.tree.map(lambda x: x[i * b:(i + 1) * b], padded),
+                               self.devices[i % len(self.devices)]) for i in range(size // b)]
+
+    def map(self, fn, *placed, replicated=()):
+        """``[fn(*block_args, *replicated) for each block]``, the blocks of device d in order on
+        d's thread."""
+        blocks = list(zip(*placed))
+        per_device = len(self.devices)
+
+        def run_device(d):
+            return [(i, fn(*blocks[i], *replicated)) for i in range(d, len(blocks), per_device)]
+
+        with concurrent.futures.ThreadPoolExecutor(min(per_device, len(blocks))) as pool:
+            done = [pair for part in pool.map(run_device, range(min(per_device, len(blocks))))
+                    for pair in part]
+        return [out for _, out in sorted(done, key=lambda pair: pair[0])]
+
+    def split(self, placed, parts: int):
+        return tuple([out[k] for out in placed] for k in range(parts))
+
+    def join(self, *placed):
+        return [tuple(blocks) for blocks in zip(*placed)]
+
+    def gather(self, placed):
+        """Every model's rows, padding included, as host (numpy) arrays in model order."""
+        blocks = jax.device_get(placed)
+        return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *blocks)
+
+    def shapes(self, placed):
+        return jax.tree.map(lambda *xs: jax.ShapeDtypeStruct(
+            (sum(x.shape[0] for x in xs),) + xs[0].shape[1:], xs[0].dtype), *placed)
+
+
+def placement(num_devices: int | None = None, block_size: int | None = None):
+    """`MeshPlacement` over ``num_devices`` local devices, or `BlockPlacement` on them when a
+    ``block_size`` is given (default: `set_default_block_size`'s)."""
+    mesh = model_mesh(num_devices)
+    block_size = _default_block_size if block_size is None else check_block_size(block_size)
+    if block_size is None:
+        return MeshPlacement(mesh)
+    return BlockPlacement(tuple(mesh.devices.flat), block_size)
