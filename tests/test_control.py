@@ -73,7 +73,11 @@ def test_lqr_stabilises_its_models_and_holds_easy_targets():
     gains = lqr.schedule(config, params)
     _, models = lqr.grid_models(config, params)  # the schedule's models (compiled once)
     assert np.abs(np.linalg.eigvals(np.asarray(models.a))).max() >= 1.0  # open loop: integrals
-    assert lqr.closed_loop_radius(models, gains).max() < 1.0
+    # No unstable mode. At the roll -30 deg grid points one mode is neutral: |eigenvalue| 1 to
+    # within 2e-15: just above 1 on an AMD EPYC (2026-12-20), below 1 on the Intel Xeon this test
+    # was written on. Every other mode is below 0.9995 (measured on the EPYC).
+    radius = lqr.closed_loop_radius(models, gains)
+    assert radius.max() < 1.0 + 1e-9
 
     targets = jnp.asarray(targets_rad("easy")[:6])
     traj = jax.jit(lambda g: rollout_targets(lqr.LQR, g, params, targets,

@@ -6,8 +6,9 @@ test to compare.
 
 In blocks (`BlockPlacement`, ``--block-size``) every block of models runs the same compiled
 program on whatever device it lands, so 4 seeds on 1, 2 and 4 devices, and on two
-`jax.distributed` processes, give the same bits. The default run checks it for PPO `tiny` (one
-compilation per device); SAC's and TD-MPC2's checks compile minutes more and are ``slow``.
+`jax.distributed` processes, give the same bits (PPO, SAC and TD-MPC2 `tiny`). Each compiles
+once per device: the whole file took 18 minutes on a loaded 2-core CPU, so these are ``slow``
+too, and the default run checks the placements' helpers.
 
 Over a mesh (`MeshPlacement`, the default: one SPMD program) a seed's result does not depend
 on padding or on which device trained it as long as each device holds the same number of
@@ -155,6 +156,7 @@ def assert_same_bits_on_1_2_and_4_devices(runs: dict):
     assert_bitwise(runs["4x1b1"], runs["4x4b1"])
 
 
+@pytest.mark.slow
 def test_blocks_give_the_same_bits_on_1_2_and_4_devices(ppo_in_blocks):
     """PPO, 4 seeds in blocks of 1 on 1, 2 and 4 devices: every parameter, metric and
     untrained evaluation identical."""
@@ -164,7 +166,7 @@ def test_blocks_give_the_same_bits_on_1_2_and_4_devices(ppo_in_blocks):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["sac", "tdmpc2"])
 def test_blocks_give_the_same_bits_on_1_2_and_4_devices_for_sac_and_tdmpc2(tmp_path, name):
-    """The same for SAC and TD-MPC2 (measured: passes; minutes of compiling on 2 cores)."""
+    """The same for SAC and TD-MPC2."""
     assert_same_bits_on_1_2_and_4_devices(train_one(tmp_path, name, BLOCK_RUNS))
 
 
@@ -191,6 +193,7 @@ def test_other_models_per_device_agree_to_float_rounding_only(trained):
                                    equal_nan=True, err_msg=leaf)
 
 
+@pytest.mark.slow
 def test_two_processes_train_the_seeds_one_process_trains(ppo_in_blocks, tmp_path):
     """Two processes on the loopback address (gloo collectives), 2 devices each, train 4 PPO
     seeds in blocks of 1 through the sweeps' `train_agent`: process 0 ends with every seed,
