@@ -2,12 +2,15 @@
 
 ``python -m benchmarks.tdmpc2_train [--preset small] [--variant base] [--seeds 2] [--steps N]
 [--seed-steps N] [--steps-per-iteration N] [--chunk ITERATIONS] [--print-every SECONDS]
-[--refs easy,medium,hard] [--untrained] [--out FILE.json]``. Prints the host loop's progress
+[--refs easy,medium,hard] [--untrained] [--checkpoint FILE.npz] [--out FILE.json]``. Prints the host loop's progress
 (each line with the rate since the previous one: env-steps/s, or iterations/s in the burst),
 then the no-wind avg RMSE of each reference set per seed and the nominal figure (mean of easy
 and medium), with the time each part took, the machine and its load average; ``--out`` writes
-the same as JSON, with the progress lines and the per-iteration metrics of every seed. ``--untrained`` also flies the planner with the initial
-weights, the baseline a short budget has to beat.
+the same as JSON, with the progress lines and the per-iteration metrics of every seed.
+``--untrained`` also flies the planner with the initial weights, the baseline a short budget has
+to beat. ``--checkpoint`` saves the training state after every chunk and resumes from it: a
+finished run's checkpoint flies again without training (for example with another evaluation
+planner).
 """
 
 from __future__ import annotations
@@ -67,6 +70,8 @@ def main(argv=None):
                         help="no-wind reference sets to fly after training ('' for none)")
     parser.add_argument("--untrained", action="store_true",
                         help="also fly the planner with the untrained weights")
+    parser.add_argument("--checkpoint", help="save the training state here (.npz) after every "
+                        "chunk, and resume from it")
     parser.add_argument("--out", help="write the figures to this JSON file")
     args = parser.parse_args(argv)
     overrides = {k: v for k, v in (("total_steps", args.steps), ("seed_steps", args.seed_steps),
@@ -96,7 +101,8 @@ def main(argv=None):
         record["progress"].append(line)
 
     result, timing = run_training(trainer, keys, progress=progress, label="tdmpc2",
-                                  print_every_s=args.print_every, chunk=args.chunk)
+                                  print_every_s=args.print_every, chunk=args.chunk,
+                                  checkpoint=args.checkpoint)
     record["timing"] = timing
     record["train_seconds"] = timing["train_seconds"]
     record["metrics"] = {name: np.asarray(values).tolist()  # (seeds, iterations)
