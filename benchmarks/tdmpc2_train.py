@@ -2,7 +2,8 @@
 
 ``python -m benchmarks.tdmpc2_train [--preset small] [--variant base] [--seeds 2] [--steps N]
 [--seed-steps N] [--steps-per-iteration N] [--chunk ITERATIONS] [--print-every SECONDS]
-[--refs easy,medium,hard] [--untrained] [--checkpoint FILE.npz] [--out FILE.json]``. Prints the host loop's progress
+[--refs easy,medium,hard] [--untrained] [--eval-action elite|mean] [--prior] [--checkpoint
+FILE.npz] [--out FILE.json]``. Prints the host loop's progress
 (each line with the rate since the previous one: env-steps/s, or iterations/s in the burst),
 then the no-wind avg RMSE of each reference set per seed and the nominal figure (mean of easy
 and medium), with the time each part took, the machine and its load average; ``--out`` writes
@@ -31,13 +32,13 @@ from x8jax.agents.common import run_training
 ALGORITHM = registry.get("tdmpc2")
 
 
-def fly(config, params, refs, label: str) -> dict:
-    """The planner (evaluation mode) on each no-wind reference set: metrics and seconds."""
+def fly(policy, params, refs, label: str) -> dict:
+    """``policy`` (the planner in evaluation mode, or the prior) on each no-wind reference set:
+    metrics and seconds."""
     results = {}
     for name in refs:
         start = time.time()
-        metrics = evaluate_policy(tdmpc2.planner_policy(config), params, make_params("nominal"),
-                                  name)
+        metrics = evaluate_policy(policy, params, make_params("nominal"), name)
         metrics["seconds"] = time.time() - start
         results[name] = metrics
         per_seed = " / ".join(f"{v:.4f}" for v in metrics["rmse_per_seed"])
@@ -70,12 +71,18 @@ def main(argv=None):
                         help="no-wind reference sets to fly after training ('' for none)")
     parser.add_argument("--untrained", action="store_true",
                         help="also fly the planner with the untrained weights")
+    parser.add_argument("--eval-action", choices=tdmpc2.EVAL_ACTIONS,
+                        help="what the evaluation planner flies (default: the preset's; 'mean' "
+                        "is ours)")
+    parser.add_argument("--prior", action="store_true",
+                        help="also fly the trained policy prior alone, tanh(mean)")
     parser.add_argument("--checkpoint", help="save the training state here (.npz) after every "
                         "chunk, and resume from it")
     parser.add_argument("--out", help="write the figures to this JSON file")
     args = parser.parse_args(argv)
     overrides = {k: v for k, v in (("total_steps", args.steps), ("seed_steps", args.seed_steps),
-                                   ("steps_per_iteration", args.steps_per_iteration))
+                                   ("steps_per_iteration", args.steps_per_iteration),
+                                   ("eval_action", args.eval_action))
                  if v is not None}
     config = ALGORITHM.config(args.preset, args.variant, **overrides)
     refs = [r for r in args.refs.split(",") if r]
@@ -92,7 +99,7 @@ def main(argv=None):
     if args.untrained:
         untrained = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(
             keys, trainer.default_hyper)[0].params
-        record["untrained"] = fly(config, untrained, refs, "untrained")
+        record["untrained"] = fly(tdmpc2.planner_policy(config), untrained, refs, "untrained")
 
     record["progress"] = []
 
@@ -112,7 +119,11 @@ def main(argv=None):
           f"{record['train_seconds']:.0f} s ({steps / record['train_seconds']:.1f} env-steps/s "
           f"aggregate, compile included)", flush=True)
     start = time.time()
-    record["trained"] = fly(config, result["policy_params"], refs, "trained")
+    record["trained"] = fly(tdmpc2.planner_policy(config), result["policy_params"], refs,
+                            "trained")
+    if args.prior:
+        record["prior"] = fly(tdmpc2.prior_policy(config), result["policy_params"], refs,
+                              "prior alone")
     record["eval_seconds"] = time.time() - start
     record["load_average_end"] = os.getloadavg()
     print(f"evaluation {record['eval_seconds']:.0f} s; load average at the end "

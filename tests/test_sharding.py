@@ -118,31 +118,32 @@ MESH_RUNS = {"ppo": ("4x4", "3x4", "2x2", "4x1"), "sac": ("4x4", "3x4", "2x2"),
 BLOCK_RUNS = ("4x1b1", "4x2b1", "4x4b1")
 
 
-def train_all(out, runs: dict) -> dict:
-    """Every algorithm's tiny preset trained as ``runs`` says, each algorithm in its own
-    subprocess (two at a time on 2 cores); ``{name: {run: {leaf: array}}}``."""
-    results = {}
-    for batch in (("ppo", "sac"), ("tdmpc2",)):
-        running = {}
-        for name in batch:
-            (out / name).mkdir()
-            running[name] = run_python(TRAIN, name, out / name, *runs[name])
-        for name, process in running.items():
-            finish(process)
-            results[name] = {path.stem: load(path) for path in (out / name).glob("*.npz")}
-    return results
+def start_training(out, name: str, runs):
+    """A subprocess training ``name``'s tiny preset as ``runs`` says, saving into out/name."""
+    (out / name).mkdir()
+    return run_python(TRAIN, name, out / name, *runs), out / name
+
+
+def trained_runs(started) -> dict:
+    """``{run: {leaf: array}}`` of a `start_training` subprocess, once it has finished."""
+    process, folder = started
+    finish(process)
+    return {path.stem: load(path) for path in folder.glob("*.npz")}
+
+
+def train_one(out, name: str, runs) -> dict:
+    return trained_runs(start_training(out, name, runs))
 
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    return train_all(tmp_path_factory.mktemp("mesh"), MESH_RUNS)
-
-
-def train_one(out, name: str, runs) -> dict:
-    """``name``'s tiny preset trained as ``runs`` says in a subprocess: ``{run: {leaf: array}}``."""
-    (out / name).mkdir()
-    finish(run_python(TRAIN, name, out / name, *runs))
-    return {path.stem: load(path) for path in (out / name).glob("*.npz")}
+    """Every algorithm over a mesh as `MESH_RUNS` says, two subprocesses at a time on 2 cores:
+    ``{name: {run: {leaf: array}}}``."""
+    out, results = tmp_path_factory.mktemp("mesh"), {}
+    for batch in (("ppo", "sac"), ("tdmpc2",)):
+        started = {name: start_training(out, name, MESH_RUNS[name]) for name in batch}
+        results.update({name: trained_runs(s) for name, s in started.items()})
+    return results
 
 
 @pytest.fixture(scope="module")

@@ -171,6 +171,21 @@ def test_planner_explores_in_training_only_and_stays_in_bounds():
     assert bool(jnp.all(jnp.abs(noisy) <= 1.0))
 
 
+def test_the_evaluation_action_is_a_drawn_elite_or_the_weighted_mean():
+    """'elite' (the reference) flies one elite's first step, 'mean' (ours) the refitted mean's;
+    training (explore) ignores the setting."""
+    model = fixed_model(jnp.array([0.3, -0.2]))
+    args = (None, jnp.zeros(4), initial_mean(TINY), jax.random.PRNGKey(8))
+    elite, mean = plan(TINY, model, *args, explore=False)
+    mean_action, same_mean = plan(TINY.replace(eval_action="mean"), model, *args, explore=False)
+    np.testing.assert_array_equal(same_mean, mean)
+    np.testing.assert_array_equal(mean_action, mean[0])
+    assert not np.allclose(elite, mean[0])
+    np.testing.assert_array_equal(
+        plan(TINY.replace(eval_action="mean"), model, *args, explore=True)[0],
+        plan(TINY, model, *args, explore=True)[0])
+
+
 def test_planner_warm_starts_from_the_shifted_mean():
     """One iteration on a flat reward with all samples elite leaves the mean near the warm start."""
     config = TINY.replace(num_samples=4096, num_elites=4096, num_pi_trajs=0, iterations=1,
@@ -394,6 +409,8 @@ def test_bad_settings_are_rejected_with_the_allowed_values():
         ALGORITHM.config("tiny", discount=1.5)
     with pytest.raises(ValueError, match="num_envs must be a positive integer, got 0"):
         ALGORITHM.config("tiny", num_envs=0)
+    with pytest.raises(ValueError, match="eval_action 'best' must be one of \\['elite', 'mean'\\]"):
+        ALGORITHM.config("tiny", eval_action="best")
 
 
 def test_variants_change_what_they_should():

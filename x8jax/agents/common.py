@@ -173,8 +173,7 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
     chunk = max(1, total // 20) if chunk is None else chunk
     hyper = broadcast_hyper(trainer.default_hyper, n) if hyper is None else hyper
     place = sharding.placement(devices, block_size)
-    mesh = place.mesh if isinstance(place, sharding.MeshPlacement) else None
-    init, allocate, run = host_loop_programs(trainer, mesh)
+    init, allocate, run = host_loop_programs(trainer, place.mesh)
     say = progress or (lambda *_: None)
     start = time.time()
     placed_keys, placed_hyper = place.split(place.place((keys, hyper)), 2)

@@ -12,7 +12,8 @@ crosses devices during training.
   the models, which it trains on its own devices as above; `gather_blocks` puts the blocks back
   together on every process (one all-gather at the end), where process 0 (`is_writer`) writes.
 
-Two placements, one host loop (`common.run_training` sees only `place`, `map`, `gather`):
+Two placements, one host loop (`common.run_training` sees only their ``mesh``, which its
+programs are compiled for, and `place`, `map`, `split`, `join`, `gather`, `shapes`):
 
 * `MeshPlacement` (the default): one SPMD program over the mesh, compiled once. A seed's bits
   depend on how many models each device holds, because XLA compiles a program per per-device
@@ -196,6 +197,7 @@ class BlockPlacement:
 
     devices: tuple
     block_size: int
+    mesh = None  # no mesh: each block's program is compiled unpartitioned, where its inputs lie
 
     def place(self, tree):
         n = {x.shape[0] for x in jax.tree.leaves(tree)}

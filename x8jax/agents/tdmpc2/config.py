@@ -21,6 +21,10 @@ TABLE5_DISCOUNT = 0.99
 # TD-MPC2's rule: gamma = clip((T / denom - 1) / (T / denom), min, max), T in decisions.
 HEURISTIC_DENOM, HEURISTIC_MIN, HEURISTIC_MAX = 5.0, 0.95, 0.995
 
+# What the evaluation planner flies: "elite" is the reference's (one elite drawn with the
+# weights), "mean" ours (the weighted mean of the elites, MPPI's own output).
+EVAL_ACTIONS = ("elite", "mean")
+
 # The planner's four sizes; each has an evaluation twin named "eval_" + it.
 PLANNER_FIELDS = ("num_samples", "num_elites", "num_pi_trajs", "iterations")
 
@@ -65,6 +69,7 @@ class TDMPC2Config(PresetConfig):
     eval_num_samples: int = 512
     eval_num_elites: int = 64
     eval_num_pi_trajs: int = 24
+    eval_action: str = "elite"  # one of EVAL_ACTIONS; "mean" is ours (docs/tdmpc2.md)
     # Schedule and replay. Steps count environment frames (100 Hz) per seed.
     total_steps: int = 750_000
     seed_steps: int = 10_000
@@ -185,6 +190,9 @@ class TDMPC2Config(PresetConfig):
             if not 1 <= elites <= samples:
                 raise ValueError(f"{prefix}num_elites {elites} must lie in [1, "
                                  f"{prefix}num_samples {samples}]")
+        if self.eval_action not in EVAL_ACTIONS:
+            raise ValueError(f"eval_action {self.eval_action!r} must be one of "
+                             f"{list(EVAL_ACTIONS)}")
         if self.num_q < 2:
             raise ValueError(f"num_q must be at least 2 (two heads are drawn), got {self.num_q}")
         if isinstance(self.discount, str):

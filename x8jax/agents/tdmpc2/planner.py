@@ -7,7 +7,8 @@ around the mean, clamp to [-1, 1], put the prior's sequences in front, score eac
 sum_t gamma^t R(z_t, a_t) + gamma^H Q(z_H, pi(z_H)), keep the top ``num_elites``, weight them by
 exp(temperature (v - max v)) and refit mean and std (std clamped to [min_std, max_std]). The
 action is the first step of one elite drawn with the weights, plus std[0] N(0, 1) noise when
-training, clamped. The final mean is returned for the next call's warm start.
+training, clamped; in evaluation with ``eval_action="mean"`` (ours) it is the first step of the
+weighted mean of the elites instead. The final mean is returned for the next call's warm start.
 
 Training plans with the config's planner sizes; the evaluation policy `planner_policy` with its
 ``eval_`` sizes (`TDMPC2Config.for_evaluation`). With ``action_repeat`` k > 1 (ours) both
@@ -73,7 +74,8 @@ def mppi_iteration(config: TDMPC2Config, model: ModelFunctions, params, z, prior
 
 def plan(config: TDMPC2Config, model: ModelFunctions, params, obs, previous_mean, key,
          explore: bool):
-    """(action (A,), mean (H, A)) for one observation; ``explore`` adds the training noise."""
+    """(action (A,), mean (H, A)) for one observation; ``explore`` adds the training noise,
+    and without it ``config.eval_action`` picks a drawn elite or the weighted mean."""
     k_prior, k_iterations, k_choice, k_noise = jax.random.split(key, 4)
     z = model.encode(params, obs)
     dtype = z.dtype
@@ -91,6 +93,8 @@ def plan(config: TDMPC2Config, model: ModelFunctions, params, obs, previous_mean
         iteration, (mean, std, score0, elites0), jax.random.split(k_iterations, config.iterations))
     chosen = jax.random.categorical(k_choice, jnp.log(score))
     action = elites[chosen, 0]
+    if not explore and config.eval_action == "mean":
+        action = mean[0]
     if explore:
         action = action + std[0] * jax.random.normal(k_noise, action.shape, dtype)
     return jnp.clip(action, -1.0, 1.0), mean
