@@ -2,16 +2,17 @@
 
 ``python -m benchmarks.tdmpc2_train [--preset small] [--variant base] [--seeds 2] [--steps N]
 [--seed-steps N] [--steps-per-iteration N] [--chunk ITERATIONS] [--print-every SECONDS]
-[--refs easy,medium,hard] [--untrained] [--eval-action elite|mean] [--prior] [--checkpoint
-FILE.npz] [--out FILE.json]``. Prints the host loop's progress
+[--refs easy,medium,hard] [--untrained] [--set KEY=VALUE ...] [--prior] [--checkpoint FILE.npz]
+[--out FILE.json]``. Prints the host loop's progress
 (each line with the rate since the previous one: env-steps/s, or iterations/s in the burst),
 then the no-wind avg RMSE of each reference set per seed and the nominal figure (mean of easy
 and medium), with the time each part took, the machine and its load average; ``--out`` writes
 the same as JSON, with the progress lines and the per-iteration metrics of every seed.
 ``--untrained`` also flies the planner with the initial weights, the baseline a short budget has
-to beat. ``--checkpoint`` saves the training state after every chunk and resumes from it: a
-finished run's checkpoint flies again without training (for example with another evaluation
-planner).
+to beat; ``--prior`` the trained policy prior alone. ``--set`` overrides any config field
+(``--set eval_action=mean``). ``--checkpoint`` saves the training state after every chunk and
+resumes from it: a finished run's checkpoint flies again without training (for example with
+another evaluation planner).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import jax
 import numpy as np
 
 from benchmarks.tdmpc2_latency import machine
+from experiments.__main__ import config_fields, typed_value
 from x8jax import evaluate_policy, make_params
 from x8jax.agents import registry, tdmpc2
 from x8jax.agents.common import run_training
@@ -71,9 +73,9 @@ def main(argv=None):
                         help="no-wind reference sets to fly after training ('' for none)")
     parser.add_argument("--untrained", action="store_true",
                         help="also fly the planner with the untrained weights")
-    parser.add_argument("--eval-action", choices=tdmpc2.EVAL_ACTIONS,
-                        help="what the evaluation planner flies (default: the preset's; 'mean' "
-                        "is ours)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        dest="settings", help="override a config field (repeatable), e.g. "
+                        "--set batch_size=64; read as the field's type")
     parser.add_argument("--prior", action="store_true",
                         help="also fly the trained policy prior alone, tanh(mean)")
     parser.add_argument("--checkpoint", help="save the training state here (.npz) after every "
@@ -81,10 +83,19 @@ def main(argv=None):
     parser.add_argument("--out", help="write the figures to this JSON file")
     args = parser.parse_args(argv)
     overrides = {k: v for k, v in (("total_steps", args.steps), ("seed_steps", args.seed_steps),
-                                   ("steps_per_iteration", args.steps_per_iteration),
-                                   ("eval_action", args.eval_action))
+                                   ("steps_per_iteration", args.steps_per_iteration))
                  if v is not None}
-    config = ALGORITHM.config(args.preset, args.variant, **overrides)
+    fields = config_fields(ALGORITHM.config(args.preset, args.variant))
+    for item in args.settings:
+        key, sep, text = item.partition("=")
+        if not sep or key not in fields:
+            parser.error(f"--set {item!r}: expected KEY=VALUE with KEY one of "
+                         f"{', '.join(sorted(fields))}")
+        overrides[key] = typed_value(item, fields[key], text)
+    try:
+        config = ALGORITHM.config(args.preset, args.variant, **overrides)
+    except ValueError as error:
+        parser.error(str(error))
     refs = [r for r in args.refs.split(",") if r]
     record = {"preset": args.preset, "variant": args.variant, "seeds": args.seeds,
               "config": config.to_dict(),

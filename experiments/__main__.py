@@ -187,14 +187,16 @@ def config_fields(config) -> dict:
 
 
 def typed_value(item: str, current, text: str):
-    """``text`` as a value of ``current``'s type (a string field takes the text as it is;
-    a field without a value, None, takes any Python literal)."""
-    if isinstance(current, str):
-        return text
+    """``text`` as a value of ``current``'s type (a string field takes the text as it is, or
+    a number, since some take either: TD-MPC2's ``discount`` is "heuristic" or a value; a field
+    without a value, None, takes any Python literal)."""
     try:
         value = ast.literal_eval(text)
     except (ValueError, SyntaxError):
         value = text
+    if isinstance(current, str):
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        return value if number else text
     if hasattr(current, "dtype") and getattr(current, "ndim", 1) == 0:
         current = current.item()  # a hyperparameter stored as a scalar array
     expected = next((kind for kind in (bool, int, float, tuple) if isinstance(current, kind)),

@@ -33,6 +33,12 @@ def test_set_overrides_one_field_and_shows_it_in_the_dry_run(capsys):
                                 "tiny")
     assert overrides == {"ppo": {"num_envs": 4, "hidden": (32, 32), "caps_lambda": 0.0}}
     assert type(overrides["ppo"]["caps_lambda"]) is float  # read as the field's type
+    # A field that takes a name or a number (TD-MPC2's discount, "heuristic" by default).
+    runs = expand("nominal", ["tdmpc2"])
+    assert parse_overrides(["discount=0.97", "tdmpc2.eval_action=mean"], runs, "tiny") == {
+        "tdmpc2": {"discount": 0.97, "eval_action": "mean"}}
+    assert parse_overrides(["discount=table5"], runs, "tiny") == {
+        "tdmpc2": {"discount": "table5"}}
 
 
 @pytest.mark.parametrize("setting,message", [
