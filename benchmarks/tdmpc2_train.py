@@ -110,7 +110,7 @@ def main(argv=None):
     if args.untrained:
         untrained = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(
             keys, trainer.default_hyper)[0].params
-        record["untrained"] = fly(tdmpc2.planner_policy(config), untrained, refs, "untrained")
+        record["untrained"] = fly(tdmpc2.evaluation_policy(config), untrained, refs, "untrained")
 
     record["progress"] = []
 
@@ -130,7 +130,7 @@ def main(argv=None):
           f"{record['train_seconds']:.0f} s ({steps / record['train_seconds']:.1f} env-steps/s "
           f"aggregate, compile included)", flush=True)
     start = time.time()
-    record["trained"] = fly(tdmpc2.planner_policy(config), result["policy_params"], refs,
+    record["trained"] = fly(tdmpc2.evaluation_policy(config), result["policy_params"], refs,
                             "trained")
     if args.prior:
         record["prior"] = fly(tdmpc2.prior_policy(config), result["policy_params"], refs,

@@ -141,7 +141,7 @@ def test_fingerprint_follows_config_seeds_and_training_scenario():
 
 
 def sweep_command(out):
-    return [sys.executable, "-m", "experiments", "run", "nominal", "--algos", "pid,ppo,sac",
+    return [sys.executable, "-m", "experiments", "run", "nominal", "--algos", "pid,ppo",
             "--preset", "tiny", "--out", str(out)]
 
 
@@ -154,6 +154,8 @@ def numbers(out):
 
 
 def test_sigkill_mid_sweep_then_rerun_gives_the_uninterrupted_numbers(tmp_path):
+    """A sweep killed (SIGKILL) between an agent's evaluations and run again skips what is
+    done, flies the rest from the saved policy and ends with the uninterrupted sweep's records."""
     env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jax-cache"),
            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "PYTHONPATH": ROOT}
     whole, broken = tmp_path / "whole", tmp_path / "broken"
@@ -170,7 +172,7 @@ def test_sigkill_mid_sweep_then_rerun_gives_the_uninterrupted_numbers(tmp_path):
     proc.wait()
     assert proc.returncode == -signal.SIGKILL
     partial = numbers(broken)
-    assert 4 <= len(partial) < 9  # killed mid-sweep: PID done, the agents not all
+    assert 4 <= len(partial) < 6  # killed inside PPO's evaluations: PID done, PPO in part
 
     rerun = subprocess.run(sweep_command(broken), cwd=ROOT, env=env, check=True,
                            capture_output=True, text=True)

@@ -203,6 +203,8 @@ def test_the_evaluation_flies_the_eval_planner():
     assert (evaluation.num_samples, evaluation.num_elites, evaluation.num_pi_trajs,
             evaluation.iterations) == (64, 16, 2, 3)
     assert ALGORITHM.policy(config) is planner_policy(config)
+    prior = config.replace(eval_action="prior")  # ours: the prior alone, no planning
+    assert ALGORITHM.policy(prior) is tdmpc2.prior_policy(prior)
     params = wm.init_params(config, jax.random.PRNGKey(1), OBS_SIZE, ACTION_SIZE)
     obs, key = jnp.linspace(-1.0, 1.0, OBS_SIZE), jax.random.PRNGKey(3)
     policy, model = planner_policy(config), wm.model_functions(config)
@@ -409,7 +411,8 @@ def test_bad_settings_are_rejected_with_the_allowed_values():
         ALGORITHM.config("tiny", discount=1.5)
     with pytest.raises(ValueError, match="num_envs must be a positive integer, got 0"):
         ALGORITHM.config("tiny", num_envs=0)
-    with pytest.raises(ValueError, match="eval_action 'best' must be one of \\['elite', 'mean'\\]"):
+    with pytest.raises(ValueError,
+                       match="eval_action 'best' must be one of \\['elite', 'mean', 'prior'\\]"):
         ALGORITHM.config("tiny", eval_action="best")
 
 

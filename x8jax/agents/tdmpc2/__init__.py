@@ -8,19 +8,19 @@ The whole loop (environment, on-device replay, planning, updates) runs inside co
 
 from x8jax.agents import registry
 from x8jax.agents.tdmpc2.config import EVAL_ACTIONS, TDMPC2Config
-from x8jax.agents.tdmpc2.planner import (plan, planner_policy, prior_nominal_metrics,
-                                         prior_policy)
+from x8jax.agents.tdmpc2.planner import (evaluation_policy, plan, planner_policy,
+                                         prior_nominal_metrics, prior_policy)
 from x8jax.agents.tdmpc2.train import TrainState, make_train, make_trainer
 from x8jax.agents.tdmpc2.world_model import init_params, model_functions
 
 AVP_CLIPS = (0.25, 0.25, 0.5)  # the paper's AVP reward clips for TD-MPC (c_phi, c_theta, c_delta)
 
-__all__ = ["AVP_CLIPS", "EVAL_ACTIONS", "TDMPC2Config", "plan",
+__all__ = ["AVP_CLIPS", "EVAL_ACTIONS", "TDMPC2Config", "evaluation_policy", "plan",
            "planner_policy", "prior_nominal_metrics", "prior_policy", "TrainState",
            "make_train", "make_trainer", "init_params", "model_functions"]
 
 registry.register(registry.Algorithm(
-    name="tdmpc2", config_type=TDMPC2Config, make_trainer=make_trainer, policy=planner_policy,
+    name="tdmpc2", config_type=TDMPC2Config, make_trainer=make_trainer, policy=evaluation_policy,
     variants=registry.paper_variants("caps_coef", AVP_CLIPS),
     table_variants=("base", "avp"), wind_variant="avp",
     evaluation_extras=prior_nominal_metrics,

@@ -21,9 +21,10 @@ TABLE5_DISCOUNT = 0.99
 # TD-MPC2's rule: gamma = clip((T / denom - 1) / (T / denom), min, max), T in decisions.
 HEURISTIC_DENOM, HEURISTIC_MIN, HEURISTIC_MAX = 5.0, 0.95, 0.995
 
-# What the evaluation planner flies: "elite" is the reference's (one elite drawn with the
-# weights), "mean" ours (the weighted mean of the elites, MPPI's own output).
-EVAL_ACTIONS = ("elite", "mean")
+# What the evaluation flies: "elite" is the reference's planner (one elite drawn with the
+# weights); ours: "mean" (the planner's weighted mean of the elites, MPPI's own output) and
+# "prior" (the policy prior's tanh(mean) alone, no planning).
+EVAL_ACTIONS = ("elite", "mean", "prior")
 
 # The planner's four sizes; each has an evaluation twin named "eval_" + it.
 PLANNER_FIELDS = ("num_samples", "num_elites", "num_pi_trajs", "iterations")
@@ -64,7 +65,7 @@ class TDMPC2Config(PresetConfig):
     temperature: float = 0.5
     min_std: float = 0.05
     max_std: float = 2.0
-    # ... and in evaluation (the registry's policy, `planner_policy`): the paper's Table 5.
+    # ... and in evaluation (the registry's policy, `evaluation_policy`): the paper's Table 5.
     eval_iterations: int = 6
     eval_num_samples: int = 512
     eval_num_elites: int = 64

@@ -11,7 +11,8 @@ training, clamped; in evaluation with ``eval_action="mean"`` (ours) it is the fi
 weighted mean of the elites instead. The final mean is returned for the next call's warm start.
 
 Training plans with the config's planner sizes; the evaluation policy `planner_policy` with its
-``eval_`` sizes (`TDMPC2Config.for_evaluation`). With ``action_repeat`` k > 1 (ours) both
+``eval_`` sizes (`TDMPC2Config.for_evaluation`). `evaluation_policy` is what the registry and the
+sweeps fly: that planner, or with ``eval_action="prior"`` (ours) the policy prior alone. With ``action_repeat`` k > 1 (ours) both
 policies decide every k steps and hold the action in between, as the model was trained.
 """
 
@@ -152,12 +153,19 @@ def planner_policy(config: TDMPC2Config) -> Policy:
 
 @functools.lru_cache(maxsize=None)
 def prior_policy(config: TDMPC2Config) -> Policy:
-    """The policy prior alone, acting tanh(mean(enc(obs))): to measure what CAPS changes."""
+    """The policy prior alone, acting tanh(mean(enc(obs))): to measure what CAPS changes, and
+    what the evaluation flies with ``eval_action="prior"``."""
     def act(params, policy_state, obs, key):
         z = encode(config, params, obs)
         return policy_prior(config, params["policy"], z, key).mean_action, policy_state
 
     return held(Policy(init=lambda key: (), act=act), config.action_repeat)
+
+
+def evaluation_policy(config: TDMPC2Config) -> Policy:
+    """What TD-MPC2 is evaluated as: the planner (`planner_policy`), or the policy prior alone
+    (`prior_policy`) with ``eval_action="prior"`` (ours, docs/tdmpc2.md)."""
+    return prior_policy(config) if config.eval_action == "prior" else planner_policy(config)
 
 
 def prior_nominal_metrics(config: TDMPC2Config, params_batch) -> dict:

@@ -37,7 +37,7 @@ from x8jax.agents.replay import ReplayBuffer
 from x8jax.agents.tdmpc2 import world_model as wm
 from x8jax.agents.tdmpc2.config import TDMPC2Config
 from x8jax.agents.tdmpc2.losses import Batch, policy_loss, world_model_loss
-from x8jax.agents.tdmpc2.planner import initial_mean, plan, planner_policy
+from x8jax.agents.tdmpc2.planner import evaluation_policy, initial_mean, plan
 from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
 
 
@@ -204,7 +204,7 @@ def make_trainer(config: TDMPC2Config, env_params: EnvParams) -> Trainer:
 
     No vmappable hyperparameters (``default_hyper`` is ``()``) and no untrained evaluation (the
     planner costs too much to fly inside training); ``policy_params`` is the whole model, which
-    `planner_policy(config)` flies."""
+    `evaluation_policy(config)` flies."""
     env = AttitudeEnv()
     model = wm.model_functions(config)
     optimizers = make_optimizers(config)
@@ -268,7 +268,7 @@ def make_trainer(config: TDMPC2Config, env_params: EnvParams) -> Trainer:
     return Trainer(init=lambda key, hyper: (init_state(config, optimizers, env, env_params, key),
                                             {}),
                    update=update, policy_params=lambda s: s.params,
-                   policy=planner_policy(config), num_iterations=config.num_iterations,
+                   policy=evaluation_policy(config), num_iterations=config.num_iterations,
                    env_steps_per_iteration=config.env_steps_per_iteration, env_steps_init=0,
                    default_hyper=(), env_steps_schedule=config.env_steps_after)
 
