@@ -56,14 +56,32 @@ def fmt_interval(record):
     return f"[{record['rmse_ci_low']:.4f}, {record['rmse_ci_high']:.4f}]"
 
 
+def set_text(record: dict) -> str:
+    """A record's ``--set`` overrides as "k=v, ..." ("" when it has none)."""
+    return ", ".join(f"{k}={v!r}" for k, v in sorted(record.get("overrides", {}).items()))
+
+
+def overrides_note(records: list) -> str:
+    """A line naming every run flown with ``--set`` overrides: settings of ours, not the
+    paper's, which the paper-layout tables do not show beside the variant."""
+    runs = sorted({(r["controller"], r["variant"], set_text(r)) for r in records
+                   if r.get("overrides")})
+    if not runs:
+        return ""
+    return ("**Ours, set with `--set` (not the paper's settings)**: "
+            + "; ".join(f"{c}/{v}: {text}" for c, v, text in runs) + ".")
+
+
 def records_table(records: list) -> str:
     header = ("| controller | variant | train | scenario | level | refs | seeds | avg RMSE | "
               "95 % CI | paper RMSE | roll | pitch | fluct | paper fluct | OOB |")
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     for r in map(with_intervals, records):
         lines.append(
-            f"| {r['controller']} | {r['variant']} | {r['train_scenario']} | {r['scenario']} | "
-            f"{r['level']} | {r['refs']} | {r['n_seeds']} | "
+            f"| {r['controller']} | {r['variant']}"
+            + (f" (set: {set_text(r)})" if r.get("overrides") else "")
+            + f" | {r['train_scenario']} | {r['scenario']} | {r['level']} | {r['refs']} | "
+            f"{r['n_seeds']} | "
             f"{fmt_mean_sem(r['rmse'], r.get('rmse_sem'))} | {fmt_interval(r)} | "
             f"{fmt_mean_sem(r.get('paper_rmse'), r.get('paper_rmse_sem'))} | "
             f"{fmt(r['roll_rmse'])} | {fmt(r['pitch_rmse'])} | "
@@ -237,8 +255,9 @@ INTRO = ("Avg RMSE = (roll RMSE + pitch RMSE) / 2 [rad] over 25 episodes x 2000 
 
 def result_sections(records: list) -> list:
     """The paper-layout tables that the records fill, then every record."""
-    sections = [no_wind_tables(records), wind_table(records, "turbulence"),
-                wind_table(records, "gusts"), robustness_tables(records),
+    sections = [overrides_note(records), no_wind_tables(records),
+                wind_table(records, "turbulence"), wind_table(records, "gusts"),
+                robustness_tables(records),
                 "### Every record\n\n" + records_table(records)]
     return [s for s in sections if s]
 

@@ -137,6 +137,22 @@ def test_report_gives_iqm_and_probability_of_improvement_across_seeds(tmp_path):
     assert "training split over 1 cpu device(s) x 1 host process(es)" in report
 
 
+def test_tables_name_the_settings_a_run_was_given_with_set(tmp_path):
+    from experiments.tables import write_markdown
+    record = {"controller": "tdmpc2", "variant": "base", "train_scenario": "nominal",
+              "scenario": "nominal", "level": "off", "refs": "easy", "n_seeds": 2, "rmse": 0.03,
+              "roll_rmse": 0.03, "pitch_rmse": 0.02, "fluct": 0.001, "n_out_of_bounds": 0}
+    plain = tmp_path / "plain.md"
+    write_markdown([record], str(plain))
+    assert "--set" not in plain.read_text() and "(set:" not in plain.read_text()
+    changed = tmp_path / "changed.md"
+    write_markdown([{**record, "overrides": {"eval_action": "prior"}}], str(changed))
+    text = changed.read_text()
+    assert ("**Ours, set with `--set` (not the paper's settings)**: tdmpc2/base: "
+            "eval_action='prior'.") in text
+    assert "| tdmpc2 | base (set: eval_action='prior') | nominal |" in text
+
+
 def test_set_reaches_the_trained_config_and_its_fingerprint(tmp_path, monkeypatch):
     """``--set`` overrides arrive in the run's config (so in its fingerprint and run directory)
     and in its records; captured where the runner would start training."""
