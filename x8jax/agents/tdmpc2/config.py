@@ -70,7 +70,7 @@ class TDMPC2Config(PresetConfig):
     eval_num_samples: int = 512
     eval_num_elites: int = 64
     eval_num_pi_trajs: int = 24
-    eval_action: str = "elite"  # one of EVAL_ACTIONS; "mean" is ours (docs/tdmpc2.md)
+    eval_action: str = "elite"  # one of EVAL_ACTIONS; "mean", "prior" ours (docs/tdmpc2.md)
     # Schedule and replay. Steps count environment frames (100 Hz) per seed.
     total_steps: int = 750_000
     seed_steps: int = 10_000

@@ -11,9 +11,10 @@ training, clamped; in evaluation with ``eval_action="mean"`` (ours) it is the fi
 weighted mean of the elites instead. The final mean is returned for the next call's warm start.
 
 Training plans with the config's planner sizes; the evaluation policy `planner_policy` with its
-``eval_`` sizes (`TDMPC2Config.for_evaluation`). `evaluation_policy` is what the registry and the
-sweeps fly: that planner, or with ``eval_action="prior"`` (ours) the policy prior alone. With ``action_repeat`` k > 1 (ours) both
-policies decide every k steps and hold the action in between, as the model was trained.
+``eval_`` sizes (`TDMPC2Config.for_evaluation`). `evaluation_policy` is what the registry and
+the sweeps fly: that planner, or with ``eval_action="prior"`` (ours) the policy prior alone.
+With ``action_repeat`` k > 1 (ours) both policies decide every k steps and hold the action in
+between, as the model was trained.
 """
 
 from __future__ import annotations
