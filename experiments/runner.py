@@ -24,8 +24,8 @@ from experiments.paper_values import paper_trained_on, paper_value
 from experiments.presets import key_sets_for, seeds_for
 from experiments.sweeps import expand
 from experiments import figures
-from experiments.tables import (CSV_KEYS, robustness_tables, write_csv, write_markdown,
-                               write_report)
+from experiments.tables import (CSV_KEYS, robustness_tables, set_text, write_csv,
+                               write_markdown, write_report)
 from x8jax import evaluate_policy, make_params, rollout_targets, targets_rad
 from x8jax.agents import sharding
 from x8jax.evaluate import seed_statistics
@@ -143,13 +143,22 @@ FIGURE_LABELS = {"quick": " [quick preset: indicative]", "tiny": " [tiny preset:
                  "fast": " [fast preset: ours, not the paper's settings]"}
 
 
+def figure_label(preset: str, records: list) -> str:
+    """What figure titles end with: the preset's note, and the ``--set`` overrides of any run
+    in ``records`` (settings of ours, not the paper's)."""
+    overridden = sorted({f"{r['controller']}/{r['variant']} {set_text(r)}" for r in records
+                         if r.get("overrides")})
+    return FIGURE_LABELS.get(preset, "") + (
+        f" [ours, --set: {'; '.join(overridden)}]" if overridden else "")
+
+
 def write_figures(out_dir: str, records: list, preset: str = "paper",
                   error_key: str = "rmse_sem", error_label: str = "SEM") -> list:
     """Every figure the saved results allow; returns the paths written. The wind bars' error
     bars are each record's ``error_key`` (``error_label`` in the title)."""
     folder = os.path.join(out_dir, "figures")
     os.makedirs(folder, exist_ok=True)
-    label = FIGURE_LABELS.get(preset, "")
+    label = figure_label(preset, records)
     written = []
     for scenario in ("turbulence", "gusts"):
         path = os.path.join(folder, f"{scenario}_bars.png")
@@ -184,14 +193,14 @@ def write_learning_curves(records: list, folder: str, label: str = "") -> list:
                            ("eval_rmse", "periodic evaluation avg RMSE [rad]")):
         for scenario in sorted({s for s, _ in runs}):
             curves = {}
-            for (s, label), path in sorted(runs.items()):
+            for (s, name), path in sorted(runs.items()):
                 data = np.load(path)
                 if s != scenario or metric not in data:
                     continue
                 values = np.atleast_2d(data[metric])
                 keep = np.isfinite(values).all(axis=0)
                 if keep.any():
-                    curves[label] = (data["steps"][keep], values[:, keep])
+                    curves[name] = (data["steps"][keep], values[:, keep])
             path = os.path.join(folder, f"learning_{metric}_{scenario}.png")
             if figures.learning_curves(curves, path, ylabel=ylabel,
                                        title=f"trained on {scenario}{label}"):

@@ -153,6 +153,23 @@ def test_tables_name_the_settings_a_run_was_given_with_set(tmp_path):
     assert "| tdmpc2 | base (set: eval_action='prior') | nominal |" in text
 
 
+def test_figure_titles_carry_the_preset_note_and_the_set_overrides(tmp_path, monkeypatch):
+    from experiments import figures, runner
+    record = {"controller": "tdmpc2", "variant": "base", "train_scenario": "nominal",
+              "policy_path": str(tmp_path / "run" / "policy")}
+    (tmp_path / "run").mkdir()
+    np.savez(tmp_path / "run" / "curves.npz", steps=np.arange(3),
+             episode_return=np.ones((2, 3)), eval_rmse=np.ones((2, 3)))
+    label = runner.figure_label("tiny", [record, {**record, "overrides": {"eval_action": "prior"}}])
+    assert label == " [tiny preset: smoke run] [ours, --set: tdmpc2/base eval_action='prior']"
+    assert runner.figure_label("paper", [record]) == ""
+    titles = []
+    monkeypatch.setattr(figures, "learning_curves",
+                        lambda curves, path, ylabel, title: titles.append((title, sorted(curves))))
+    runner.write_learning_curves([record], str(tmp_path), label)
+    assert titles == [(f"trained on nominal{label}", ["tdmpc2/base"])] * 2
+
+
 def test_set_reaches_the_trained_config_and_its_fingerprint(tmp_path, monkeypatch):
     """``--set`` overrides arrive in the run's config (so in its fingerprint and run directory)
     and in its records; captured where the runner would start training."""
