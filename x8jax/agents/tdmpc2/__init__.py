@@ -7,7 +7,7 @@ The whole loop (environment, on-device replay, planning, updates) runs inside co
 """
 
 from x8jax.agents import registry
-from x8jax.agents.tdmpc2.config import EVAL_ACTIONS, TDMPC2Config
+from x8jax.agents.tdmpc2.config import TDMPC2Config
 from x8jax.agents.tdmpc2.planner import (evaluation_policy, plan, planner_policy,
                                          prior_nominal_metrics, prior_policy)
 from x8jax.agents.tdmpc2.train import TrainState, make_train, make_trainer
@@ -15,7 +15,7 @@ from x8jax.agents.tdmpc2.world_model import init_params, model_functions
 
 AVP_CLIPS = (0.25, 0.25, 0.5)  # the paper's AVP reward clips for TD-MPC (c_phi, c_theta, c_delta)
 
-__all__ = ["AVP_CLIPS", "EVAL_ACTIONS", "TDMPC2Config", "evaluation_policy", "plan",
+__all__ = ["AVP_CLIPS", "TDMPC2Config", "evaluation_policy", "plan",
            "planner_policy", "prior_nominal_metrics", "prior_policy", "TrainState",
            "make_train", "make_trainer", "init_params", "model_functions"]
 
