@@ -2,12 +2,14 @@
 
 ``python -m benchmarks.tdmpc2_train [--preset small] [--variant base] [--seeds 2] [--steps N]
 [--seed-steps N] [--steps-per-iteration N] [--chunk ITERATIONS] [--print-every SECONDS]
-[--refs easy,medium,hard] [--untrained] [--set KEY=VALUE ...] [--prior] [--checkpoint FILE.npz]
-[--out FILE.json]``. Prints the host loop's progress
+[--refs easy,medium,hard] [--eval-key N] [--untrained] [--set KEY=VALUE ...] [--prior]
+[--checkpoint FILE.npz] [--out FILE.json]``. Prints the host loop's progress
 (each line with the rate since the previous one: env-steps/s, or iterations/s in the burst),
 then the no-wind avg RMSE of each reference set per seed and the nominal figure (mean of easy
 and medium), with the time each part took, the machine and its load average; ``--out`` writes
 the same as JSON, with the progress lines and the per-iteration metrics of every seed.
+``--eval-key`` seeds the evaluation's key (0 by default, as in the sweeps' no-wind evaluation):
+without wind it only changes the planner's samples, so a few keys give the planner's spread.
 ``--untrained`` also flies the planner with the initial weights, the baseline a short budget has
 to beat; ``--prior`` the trained policy prior alone. ``--set`` overrides any config field
 (``--set eval_action=mean``). ``--checkpoint`` saves the training state after every chunk and
@@ -34,13 +36,13 @@ from x8jax.agents.common import run_training
 ALGORITHM = registry.get("tdmpc2")
 
 
-def fly(policy, params, refs, label: str) -> dict:
+def fly(policy, params, refs, label: str, key) -> dict:
     """``policy`` (the planner in evaluation mode, or the prior) on each no-wind reference set:
     metrics and seconds."""
     results = {}
     for name in refs:
         start = time.time()
-        metrics = evaluate_policy(policy, params, make_params("nominal"), name)
+        metrics = evaluate_policy(policy, params, make_params("nominal"), name, key)
         metrics["seconds"] = time.time() - start
         results[name] = metrics
         per_seed = " / ".join(f"{v:.4f}" for v in metrics["rmse_per_seed"])
@@ -71,6 +73,8 @@ def main(argv=None):
                         help="seconds between progress lines (0: after every call)")
     parser.add_argument("--refs", default="easy,medium,hard",
                         help="no-wind reference sets to fly after training ('' for none)")
+    parser.add_argument("--eval-key", type=int, default=0,
+                        help="seed of the evaluation's key (the planner's samples)")
     parser.add_argument("--untrained", action="store_true",
                         help="also fly the planner with the untrained weights")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -98,19 +102,21 @@ def main(argv=None):
         parser.error(str(error))
     refs = [r for r in args.refs.split(",") if r]
     record = {"preset": args.preset, "variant": args.variant, "seeds": args.seeds,
-              "config": config.to_dict(),
+              "config": config.to_dict(), "eval_key": args.eval_key,
               "machine": machine(), "cpu_count": os.cpu_count(), "jax": jax.__version__,
               "load_average_start": os.getloadavg()}
     print(f"TD-MPC2 {args.preset}/{args.variant}: {config.total_steps:,} steps x {args.seeds} "
           f"seeds vmapped; machine: {record['machine']}; load average "
           f"{record['load_average_start'][0]:.1f}", flush=True)
     keys = jax.random.split(jax.random.PRNGKey(0), args.seeds)
+    eval_key = jax.random.PRNGKey(args.eval_key)
     trainer = ALGORITHM.make_trainer(config, ALGORITHM.train_params(args.variant,
                                                                     make_params("nominal")))
     if args.untrained:
         untrained = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(
             keys, trainer.default_hyper)[0].params
-        record["untrained"] = fly(tdmpc2.evaluation_policy(config), untrained, refs, "untrained")
+        record["untrained"] = fly(tdmpc2.evaluation_policy(config), untrained, refs, "untrained",
+                                  eval_key)
 
     record["progress"] = []
 
@@ -131,10 +137,10 @@ def main(argv=None):
           f"aggregate, compile included)", flush=True)
     start = time.time()
     record["trained"] = fly(tdmpc2.evaluation_policy(config), result["policy_params"], refs,
-                            "trained")
+                            "trained", eval_key)
     if args.prior:
         record["prior"] = fly(tdmpc2.prior_policy(config), result["policy_params"], refs,
-                              "prior alone")
+                              "prior alone", eval_key)
     record["eval_seconds"] = time.time() - start
     record["load_average_end"] = os.getloadavg()
     print(f"evaluation {record['eval_seconds']:.0f} s; load average at the end "

@@ -147,6 +147,7 @@ def fixed_model(best_action):
         reward=lambda p, z, a: -jnp.sum(jnp.square(a - best), axis=-1),
         prior_action=lambda p, z, key: jax.random.uniform(key, z.shape[:-1] + (2,), z.dtype,
                                                           -1.0, 1.0),
+        prior_mean_action=lambda p, z: jnp.zeros(z.shape[:-1] + (2,), z.dtype),
         value=lambda p, z, a, key: jnp.zeros(z.shape[:-1], z.dtype))
 
 
@@ -186,22 +187,32 @@ def test_the_evaluation_action_is_a_drawn_elite_or_the_weighted_mean():
         plan(TINY, model, *args, explore=True)[0])
 
 
-def test_planner_warm_starts_from_the_shifted_mean():
-    """One iteration on a flat reward with all samples elite leaves the mean near the warm start."""
-    config = TINY.replace(num_samples=4096, num_elites=4096, num_pi_trajs=0, iterations=1,
+def test_planner_starts_from_the_shifted_mean_or_the_prior():
+    """One iteration on a flat reward with all samples elite leaves the mean near its start:
+    the previous mean shifted (the reference), or the prior's deterministic actions
+    (``plan_start``, ours)."""
+    config = TINY.replace(num_samples=4096, num_elites=4096, num_pi_trajs=1, iterations=1,
                           temperature=0.0, max_std=0.05)
-    flat = fixed_model(jnp.zeros(2))._replace(reward=lambda p, z, a: jnp.zeros(a.shape[:-1]))
+    prior = jnp.array([0.4, -0.3])
+    flat = fixed_model(jnp.zeros(2))._replace(
+        reward=lambda p, z, a: jnp.zeros(a.shape[:-1]),
+        prior_mean_action=lambda p, z: jnp.broadcast_to(prior, z.shape[:-1] + (2,)))
     previous = jnp.array([[9.0, 9.0], [0.5, -0.2], [0.1, 0.3]])
-    _, mean = plan(config, flat, None, jnp.zeros(4), previous, jax.random.PRNGKey(6), False)
+    key = jax.random.PRNGKey(6)
+    _, mean = plan(config, flat, None, jnp.zeros(4), previous, key, False)
     np.testing.assert_allclose(mean, [[0.5, -0.2], [0.1, 0.3], [0.0, 0.0]], atol=0.01)
+    _, mean = plan(config.replace(plan_start="prior"), flat, None, jnp.zeros(4), previous, key,
+                   False)
+    np.testing.assert_allclose(mean, jnp.broadcast_to(prior, mean.shape), atol=0.01)
 
 
 def test_the_evaluation_flies_the_eval_planner():
     config = TINY.replace(eval_num_samples=64, eval_num_elites=16, eval_num_pi_trajs=2,
-                          eval_iterations=3)
+                          eval_iterations=3, eval_max_std=0.2, eval_plan_start="prior")
     evaluation = config.for_evaluation()
     assert (evaluation.num_samples, evaluation.num_elites, evaluation.num_pi_trajs,
-            evaluation.iterations) == (64, 16, 2, 3)
+            evaluation.iterations, evaluation.max_std, evaluation.plan_start) == (
+        64, 16, 2, 3, 0.2, "prior")
     assert ALGORITHM.policy(config) is planner_policy(config)
     prior = config.replace(eval_action="prior")  # ours: the prior alone, no planning
     assert ALGORITHM.policy(prior) is tdmpc2.prior_policy(prior)
@@ -218,8 +229,8 @@ def test_the_evaluation_flies_the_eval_planner():
     np.testing.assert_array_equal(flown, with_eval_sizes)
     # The paper preset evaluates with its Table-5 planner; tiny keeps its own.
     paper = tdmpc2.TDMPC2Config.preset("paper").for_evaluation()
-    assert (paper.num_samples, paper.num_elites, paper.num_pi_trajs, paper.iterations) == (
-        512, 64, 24, 6)
+    assert (paper.num_samples, paper.num_elites, paper.num_pi_trajs, paper.iterations,
+            paper.max_std, paper.plan_start) == (512, 64, 24, 6, 2.0, "shifted")
     assert TINY.for_evaluation() == TINY
 
 
@@ -401,6 +412,11 @@ def test_bad_settings_are_rejected_with_the_allowed_values():
     with pytest.raises(ValueError, match="eval_num_elites 100 must lie in \\[1, "
                                          "eval_num_samples 32\\]"):
         ALGORITHM.config("tiny", eval_num_elites=100)
+    with pytest.raises(ValueError, match="eval_max_std 0.01 must be at least min_std 0.05"):
+        ALGORITHM.config("tiny", eval_max_std=0.01)
+    with pytest.raises(ValueError, match="eval_plan_start 'policy' must be one of "
+                                         "\\['shifted', 'prior'\\]"):
+        ALGORITHM.config("tiny", eval_plan_start="policy")
     with pytest.raises(ValueError, match="steps_per_iteration x num_envs x action_repeat = 300 "
                                          "x 1 x 1 = 300 must divide seed_steps = 500 and "
                                          "total_steps = 2000"):

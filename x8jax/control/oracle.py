@@ -100,6 +100,7 @@ def simulator_model(env_params: EnvParams, unravel) -> ModelFunctions:
     return ModelFunctions(encode=lambda params, obs: obs,
                           next=lambda params, z, a: jax.vmap(transition)(z, a),
                           reward=lambda params, z, a: z[..., -1], prior_action=no_prior,
+                          prior_mean_action=lambda params, z: no_prior(params, z, None),
                           value=lambda params, z, a, key: z[..., -1])
 
 

@@ -26,8 +26,15 @@ HEURISTIC_DENOM, HEURISTIC_MIN, HEURISTIC_MAX = 5.0, 0.95, 0.995
 # "prior" (the policy prior's tanh(mean) alone, no planning).
 EVAL_ACTIONS = ("elite", "mean", "prior")
 
-# The planner's four sizes; each has an evaluation twin named "eval_" + it.
-PLANNER_FIELDS = ("num_samples", "num_elites", "num_pi_trajs", "iterations")
+# Where each plan's sampling mean starts: "shifted", the reference's warm start (the previous
+# plan's mean shifted by one step), or "prior" (ours), the policy prior's deterministic action
+# sequence, so that with a small max_std the search stays near the prior (docs/tdmpc2.md).
+PLAN_STARTS = ("shifted", "prior")
+
+# The planner's four sizes, its search radius and its start; each has an evaluation twin named
+# "eval_" + it.
+PLANNER_FIELDS = ("num_samples", "num_elites", "num_pi_trajs", "iterations", "max_std",
+                  "plan_start")
 
 
 def heuristic_discount(decisions_per_episode: int) -> float:
@@ -65,11 +72,14 @@ class TDMPC2Config(PresetConfig):
     temperature: float = 0.5
     min_std: float = 0.05
     max_std: float = 2.0
+    plan_start: str = "shifted"  # one of PLAN_STARTS; "prior" ours
     # ... and in evaluation (the registry's policy, `evaluation_policy`): the paper's Table 5.
     eval_iterations: int = 6
     eval_num_samples: int = 512
     eval_num_elites: int = 64
     eval_num_pi_trajs: int = 24
+    eval_max_std: float = 2.0  # the sampling std at each plan's start, and its cap
+    eval_plan_start: str = "shifted"
     eval_action: str = "elite"  # one of EVAL_ACTIONS; "mean", "prior" ours (docs/tdmpc2.md)
     # Schedule and replay. Steps count environment frames (100 Hz) per seed.
     total_steps: int = 750_000
@@ -149,7 +159,7 @@ class TDMPC2Config(PresetConfig):
         return float(self.discount)
 
     def for_evaluation(self) -> "TDMPC2Config":
-        """This config with the evaluation planner's sizes in the planner's fields."""
+        """This config with the evaluation planner's settings in the planner's fields."""
         return dataclasses.replace(
             self, **{name: getattr(self, "eval_" + name) for name in PLANNER_FIELDS})
 
@@ -191,6 +201,13 @@ class TDMPC2Config(PresetConfig):
             if not 1 <= elites <= samples:
                 raise ValueError(f"{prefix}num_elites {elites} must lie in [1, "
                                  f"{prefix}num_samples {samples}]")
+            max_std, start = getattr(self, prefix + "max_std"), getattr(self, prefix + "plan_start")
+            if not 0 < self.min_std <= max_std:
+                raise ValueError(f"{prefix}max_std {max_std} must be at least min_std "
+                                 f"{self.min_std} (> 0)")
+            if start not in PLAN_STARTS:
+                raise ValueError(f"{prefix}plan_start {start!r} must be one of "
+                                 f"{list(PLAN_STARTS)}")
         if self.eval_action not in EVAL_ACTIONS:
             raise ValueError(f"eval_action {self.eval_action!r} must be one of "
                              f"{list(EVAL_ACTIONS)}")

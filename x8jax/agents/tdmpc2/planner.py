@@ -2,7 +2,8 @@
 
 Each call (one observation): encode it; roll ``num_pi_trajs`` action sequences of the policy
 prior through the dynamics; start from the previous call's mean shifted one step (zero at an
-episode start) and std ``max_std``; then ``iterations`` times: sample the remaining sequences
+episode start; with ``plan_start="prior"``, ours, from the prior's deterministic sequence) and
+std ``max_std``; then ``iterations`` times: sample the remaining sequences
 around the mean, clamp to [-1, 1], put the prior's sequences in front, score each sequence by
 sum_t gamma^t R(z_t, a_t) + gamma^H Q(z_H, pi(z_H)), keep the top ``num_elites``, weight them by
 exp(temperature (v - max v)) and refit mean and std (std clamped to [min_std, max_std]). The
@@ -25,7 +26,8 @@ import jax
 import jax.numpy as jnp
 
 from x8jax.agents.tdmpc2.config import TDMPC2Config
-from x8jax.agents.tdmpc2.world_model import ModelFunctions, encode, model_functions, policy_prior
+from x8jax.agents.tdmpc2.world_model import (ModelFunctions, encode, model_functions,
+                                              prior_mean_action)
 from x8jax.env import ACTION_SIZE
 from x8jax.evaluate import evaluate_policy
 from x8jax.policies import Policy
@@ -56,6 +58,17 @@ def prior_sequences(config: TDMPC2Config, model: ModelFunctions, params, z, key)
     return jnp.stack(actions, axis=1)
 
 
+def prior_mean_sequence(config: TDMPC2Config, model: ModelFunctions, params, z):
+    """(H, A) deterministic actions of the policy prior, tanh(mean), rolled through the
+    dynamics: where ``plan_start="prior"`` centres the search."""
+    actions = []
+    for t in range(config.horizon):
+        actions.append(model.prior_mean_action(params, z))
+        if t < config.horizon - 1:
+            z = model.next(params, z, actions[-1])
+    return jnp.stack(actions)
+
+
 def mppi_iteration(config: TDMPC2Config, model: ModelFunctions, params, z, prior_actions,
                    mean, std, key):
     """One refit: sample around (mean, std), score with the prior's sequences in front, keep
@@ -82,7 +95,11 @@ def plan(config: TDMPC2Config, model: ModelFunctions, params, obs, previous_mean
     z = model.encode(params, obs)
     dtype = z.dtype
     prior_actions = prior_sequences(config, model, params, z, k_prior)
-    mean = jnp.concatenate([previous_mean[1:], jnp.zeros_like(previous_mean[:1])]).astype(dtype)
+    if config.plan_start == "prior":
+        mean = prior_mean_sequence(config, model, params, z)
+    else:
+        mean = jnp.concatenate([previous_mean[1:], jnp.zeros_like(previous_mean[:1])])
+    mean = mean.astype(dtype)
     std = jnp.full_like(mean, config.max_std)
 
     def iteration(carry, k):
@@ -157,8 +174,7 @@ def prior_policy(config: TDMPC2Config) -> Policy:
     """The policy prior alone, acting tanh(mean(enc(obs))): to measure what CAPS changes, and
     what the evaluation flies with ``eval_action="prior"``."""
     def act(params, policy_state, obs, key):
-        z = encode(config, params, obs)
-        return policy_prior(config, params["policy"], z, key).mean_action, policy_state
+        return prior_mean_action(params["policy"], encode(config, params, obs)), policy_state
 
     return held(Policy(init=lambda key: (), act=act), config.action_repeat)
 

@@ -200,6 +200,11 @@ def policy_prior(config: TDMPC2Config, policy_params, z, key) -> PriorSample:
                        action_dim * (residual - half_log_2pi) - log_det)
 
 
+def prior_mean_action(policy_params, z):
+    """The policy prior's deterministic action tanh(mean), without drawing a sample."""
+    return jnp.tanh(jnp.split(apply_mlp(policy_params, z), 2, axis=-1)[0])
+
+
 def q_logits_all(q_params, z, action, dropout_rate: float = 0.0, dropout_key=None):
     """(num_q, ..., num_bins) logits of every head; dropout (training) when a key is given."""
     za = jnp.concatenate([z, action], axis=-1)
@@ -238,6 +243,7 @@ class ModelFunctions(NamedTuple):
     next: Callable  # (params, z, a) -> z'
     reward: Callable  # (params, z, a) -> r
     prior_action: Callable  # (params, z, key) -> a sampled from the policy prior
+    prior_mean_action: Callable  # (params, z) -> the prior's deterministic action, tanh(mean)
     value: Callable  # (params, z, a, key) -> mean of two random Q heads
 
 
@@ -247,5 +253,6 @@ def model_functions(config: TDMPC2Config) -> ModelFunctions:
         next=lambda p, z, a: next_latent(config, p, z, a),
         reward=lambda p, z, a: two_hot_inv(config, reward_logits(p, z, a)),
         prior_action=lambda p, z, key: policy_prior(config, p["policy"], z, key).action,
+        prior_mean_action=lambda p, z: prior_mean_action(p["policy"], z),
         value=lambda p, z, a, key: q_pair(config, p["q"], z, a, key).mean(axis=0),
     )
