@@ -262,9 +262,18 @@ def result_sections(records: list) -> list:
     return [s for s in sections if s]
 
 
+def presets_note(records: list) -> str:
+    """A line per preset of the records with its note (a report names its one preset in its
+    heading; summary.md names them here, so a `fast` table is labelled as ours)."""
+    presets = sorted({r["preset"] for r in records if r.get("preset")})
+    return "\n\n".join(f"Preset `{p}`: {PRESET_NOTES[p]}" if p in PRESET_NOTES
+                        else f"Preset `{p}`." for p in presets)
+
+
 def write_markdown(records: list, path: str) -> None:
+    sections = [presets_note(records), INTRO] + result_sections(records)
     with open(path, "w") as f:
-        f.write("# Results\n\n" + INTRO + "\n\n" + "\n\n".join(result_sections(records)) + "\n")
+        f.write("# Results\n\n" + "\n\n".join(s for s in sections if s) + "\n")
 
 
 PRESET_NOTES = {

@@ -137,7 +137,7 @@ def test_report_gives_iqm_and_probability_of_improvement_across_seeds(tmp_path):
     assert "training split over 1 cpu device(s) x 1 host process(es)" in report
 
 
-def test_tables_name_the_settings_a_run_was_given_with_set(tmp_path):
+def test_tables_name_the_preset_and_the_settings_a_run_was_given_with_set(tmp_path):
     from experiments.tables import write_markdown
     record = {"controller": "tdmpc2", "variant": "base", "train_scenario": "nominal",
               "scenario": "nominal", "level": "off", "refs": "easy", "n_seeds": 2, "rmse": 0.03,
@@ -151,6 +151,10 @@ def test_tables_name_the_settings_a_run_was_given_with_set(tmp_path):
     assert ("**Ours, set with `--set` (not the paper's settings)**: tdmpc2/base: "
             "eval_action='prior'.") in text
     assert "| tdmpc2 | base (set: eval_action='prior') | nominal |" in text
+    assert "Preset" not in text  # the records name none
+    fast = tmp_path / "fast.md"
+    write_markdown([{**record, "preset": "fast"}], str(fast))
+    assert "Preset `fast`: **Ours, not the paper's settings**" in fast.read_text()
 
 
 def test_figure_titles_carry_the_preset_note_and_the_set_overrides(tmp_path, monkeypatch):
