@@ -266,8 +266,7 @@ def presets_note(records: list) -> str:
     """A line per preset of the records with its note (a report names its one preset in its
     heading; summary.md names them here, so a `fast` table is labelled as ours)."""
     presets = sorted({r["preset"] for r in records if r.get("preset")})
-    return "\n\n".join(f"Preset `{p}`: {PRESET_NOTES[p]}" if p in PRESET_NOTES
-                        else f"Preset `{p}`." for p in presets)
+    return "\n\n".join(f"Preset `{p}`: {PRESET_NOTES.get(p, '')}".rstrip() for p in presets)
 
 
 def write_markdown(records: list, path: str) -> None:

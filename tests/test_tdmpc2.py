@@ -191,7 +191,7 @@ def test_planner_starts_from_the_shifted_mean_or_the_prior():
     """One iteration on a flat reward with all samples elite leaves the mean near its start:
     the previous mean shifted (the reference), or the prior's deterministic actions
     (``plan_start``, ours)."""
-    config = TINY.replace(num_samples=4096, num_elites=4096, num_pi_trajs=1, iterations=1,
+    config = TINY.replace(num_samples=4096, num_elites=4096, num_pi_trajs=0, iterations=1,
                           temperature=0.0, max_std=0.05)
     prior = jnp.array([0.4, -0.3])
     flat = fixed_model(jnp.zeros(2))._replace(
