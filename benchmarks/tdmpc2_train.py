@@ -2,13 +2,14 @@
 
 ``python -m benchmarks.tdmpc2_train [--preset small] [--variant base] [--seeds 2] [--steps N]
 [--seed-steps N] [--steps-per-iteration N] [--chunk ITERATIONS] [--print-every SECONDS]
-[--refs easy,medium,hard] [--eval-key N] [--untrained] [--set KEY=VALUE ...] [--prior]
+[--refs easy,medium,hard] [--targets N] [--eval-key N] [--untrained] [--set KEY=VALUE ...] [--prior]
 [--checkpoint FILE.npz] [--out FILE.json]``. Prints the host loop's progress
 (each line with the rate since the previous one: env-steps/s, or iterations/s in the burst),
 then the no-wind avg RMSE of each reference set per seed and the nominal figure (mean of easy
 and medium), with the time each part took, the machine and its load average; ``--out`` writes
 the same as JSON, with the progress lines and the per-iteration metrics of every seed.
-``--eval-key`` seeds the evaluation's key (0 by default, as in the sweeps' no-wind evaluation):
+``--targets N`` flies only the first N of each set's 25 targets (a cheaper, noisier figure for
+comparing settings side by side, as in an ablation; not the protocol's). ``--eval-key`` seeds the evaluation's key (0 by default, as in the sweeps' no-wind evaluation):
 without wind it only changes the planner's samples, so a few keys give the planner's spread.
 ``--untrained`` also flies the planner with the initial weights, the baseline a short budget has
 to beat; ``--prior`` the trained policy prior alone. ``--set`` overrides any config field
@@ -25,24 +26,30 @@ import os
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.tdmpc2_latency import machine
 from experiments.__main__ import config_fields, typed_value
-from x8jax import evaluate_policy, make_params
+from x8jax import make_params
+from x8jax.evaluate import make_evaluate, seed_statistics
+from x8jax.targets import targets_rad
 from x8jax.agents import registry, tdmpc2
 from x8jax.agents.common import run_training
 
 ALGORITHM = registry.get("tdmpc2")
 
 
-def fly(policy, params, refs, label: str, key) -> dict:
-    """``policy`` (the planner in evaluation mode, or the prior) on each no-wind reference set:
-    metrics and seconds."""
+def fly(policy, params, refs, label: str, key, num_targets: int | None = None) -> dict:
+    """``policy`` (the planner in evaluation mode, or the prior) on each no-wind reference set,
+    or on its first ``num_targets`` targets: metrics and seconds."""
     results = {}
+    evaluate = make_evaluate(policy)
     for name in refs:
         start = time.time()
-        metrics = evaluate_policy(policy, params, make_params("nominal"), name, key)
+        targets = jnp.asarray(targets_rad(name)[:num_targets])
+        metrics = seed_statistics(jax.device_get(
+            evaluate(params, make_params("nominal"), targets, key)))
         metrics["seconds"] = time.time() - start
         results[name] = metrics
         per_seed = " / ".join(f"{v:.4f}" for v in metrics["rmse_per_seed"])
@@ -73,6 +80,8 @@ def main(argv=None):
                         help="seconds between progress lines (0: after every call)")
     parser.add_argument("--refs", default="easy,medium,hard",
                         help="no-wind reference sets to fly after training ('' for none)")
+    parser.add_argument("--targets", type=int,
+                        help="fly only the first N targets of each set (default: all 25)")
     parser.add_argument("--eval-key", type=int, default=0,
                         help="seed of the evaluation's key (the planner's samples)")
     parser.add_argument("--untrained", action="store_true",
@@ -101,8 +110,10 @@ def main(argv=None):
     except ValueError as error:
         parser.error(str(error))
     refs = [r for r in args.refs.split(",") if r]
+    if args.targets is not None and not 1 <= args.targets <= len(targets_rad("easy")):
+        parser.error(f"--targets {args.targets}: expected 1 to {len(targets_rad('easy'))}")
     record = {"preset": args.preset, "variant": args.variant, "seeds": args.seeds,
-              "config": config.to_dict(), "eval_key": args.eval_key,
+              "config": config.to_dict(), "eval_key": args.eval_key, "targets": args.targets,
               "machine": machine(), "cpu_count": os.cpu_count(), "jax": jax.__version__,
               "load_average_start": os.getloadavg()}
     print(f"TD-MPC2 {args.preset}/{args.variant}: {config.total_steps:,} steps x {args.seeds} "
@@ -116,7 +127,7 @@ def main(argv=None):
         untrained = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(
             keys, trainer.default_hyper)[0].params
         record["untrained"] = fly(tdmpc2.evaluation_policy(config), untrained, refs, "untrained",
-                                  eval_key)
+                                  eval_key, args.targets)
 
     record["progress"] = []
 
@@ -137,10 +148,10 @@ def main(argv=None):
           f"aggregate, compile included)", flush=True)
     start = time.time()
     record["trained"] = fly(tdmpc2.evaluation_policy(config), result["policy_params"], refs,
-                            "trained", eval_key)
+                            "trained", eval_key, args.targets)
     if args.prior:
         record["prior"] = fly(tdmpc2.prior_policy(config), result["policy_params"], refs,
-                              "prior alone", eval_key)
+                              "prior alone", eval_key, args.targets)
     record["eval_seconds"] = time.time() - start
     record["load_average_end"] = os.getloadavg()
     print(f"evaluation {record['eval_seconds']:.0f} s; load average at the end "
