@@ -66,3 +66,25 @@ def test_seed_statistics_mean_and_sem():
     assert s["rmse_sem"] == pytest.approx(0.1 / np.sqrt(3))
     assert s["fluct_sem"] == 0.0 and s["n_out_of_bounds"] == 3 and s["n_seeds"] == 3
     assert s["rmse_per_seed"] == pytest.approx([0.1, 0.2, 0.3])
+
+
+def test_error_split_separates_the_held_offset_from_the_response():
+    """`benchmarks.steady_offset`: episodes with a constant held offset (+-0.02 rad in roll)
+    and an alternating spread (0.01 in pitch) after a step response."""
+    from benchmarks.steady_offset import RESPONSE_STEPS, error_split
+    hold_from, steps = 500, 2000
+    errors = np.zeros((2, steps, 2))
+    errors[:, :RESPONSE_STEPS] = 0.3  # the response
+    errors[0, hold_from:, 0], errors[1, hold_from:, 0] = 0.02, -0.02
+    errors[:, hold_from:, 1] = 0.01 * (-1.0) ** np.arange(steps - hold_from)
+    split = error_split(errors, hold_from)
+    assert split["offset"] == pytest.approx([0.02, 0.0], abs=1e-12)
+    assert split["spread"] == pytest.approx([0.0, 0.01])
+    assert split["mean_square"][0] == pytest.approx([0.09, 0.09])
+    assert split["mean_square"][1] == pytest.approx([0.0, 0.0])
+    assert split["mean_square"][2] == pytest.approx([0.02**2, 0.01**2])
+    response_ms = 0.09 * RESPONSE_STEPS / steps
+    assert split["rmse"] == pytest.approx(np.sqrt([response_ms + 0.02**2 * 0.75,
+                                                   response_ms + 0.01**2 * 0.75]))
+    assert split["rmse_without_offset"] == pytest.approx(np.sqrt([response_ms,
+                                                                  response_ms + 0.01**2 * 0.75]))
