@@ -2,15 +2,16 @@
 
 ``python -m benchmarks.tdmpc2_train [--preset small] [--variant base] [--seeds 2] [--steps N]
 [--seed-steps N] [--steps-per-iteration N] [--chunk ITERATIONS] [--print-every SECONDS]
-[--refs easy,medium,hard] [--targets N] [--eval-key N] [--untrained] [--set KEY=VALUE ...] [--prior]
-[--checkpoint FILE.npz] [--out FILE.json]``. Prints the host loop's progress
+[--refs easy,medium,hard] [--targets N] [--eval-key N] [--untrained] [--set KEY=VALUE ...]
+[--prior] [--checkpoint FILE.npz] [--out FILE.json]``. Prints the host loop's progress
 (each line with the rate since the previous one: env-steps/s, or iterations/s in the burst),
 then the no-wind avg RMSE of each reference set per seed and the nominal figure (mean of easy
 and medium), with the time each part took, the machine and its load average; ``--out`` writes
 the same as JSON, with the progress lines and the per-iteration metrics of every seed.
 ``--targets N`` flies only the first N of each set's 25 targets (a cheaper, noisier figure for
-comparing settings side by side, as in an ablation; not the protocol's). ``--eval-key`` seeds the evaluation's key (0 by default, as in the sweeps' no-wind evaluation):
-without wind it only changes the planner's samples, so a few keys give the planner's spread.
+comparing settings side by side, as in an ablation; not the protocol's). ``--eval-key`` seeds
+the evaluation's key (0 by default, as in the sweeps' no-wind evaluation): without wind it
+only changes the planner's samples, so a few keys give the planner's spread.
 ``--untrained`` also flies the planner with the initial weights, the baseline a short budget has
 to beat; ``--prior`` the trained policy prior alone. ``--set`` overrides any config field
 (``--set eval_action=mean``). ``--checkpoint`` saves the training state after every chunk and
@@ -26,13 +27,11 @@ import os
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.tdmpc2_latency import machine
 from experiments.__main__ import config_fields, typed_value
-from x8jax import make_params
-from x8jax.evaluate import make_evaluate, seed_statistics
+from x8jax import evaluate_policy, make_params
 from x8jax.targets import targets_rad
 from x8jax.agents import registry, tdmpc2
 from x8jax.agents.common import run_training
@@ -44,12 +43,10 @@ def fly(policy, params, refs, label: str, key, num_targets: int | None = None) -
     """``policy`` (the planner in evaluation mode, or the prior) on each no-wind reference set,
     or on its first ``num_targets`` targets: metrics and seconds."""
     results = {}
-    evaluate = make_evaluate(policy)
     for name in refs:
         start = time.time()
-        targets = jnp.asarray(targets_rad(name)[:num_targets])
-        metrics = seed_statistics(jax.device_get(
-            evaluate(params, make_params("nominal"), targets, key)))
+        metrics = evaluate_policy(policy, params, make_params("nominal"), name, key,
+                                  num_targets=num_targets)
         metrics["seconds"] = time.time() - start
         results[name] = metrics
         per_seed = " / ".join(f"{v:.4f}" for v in metrics["rmse_per_seed"])

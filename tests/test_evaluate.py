@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 from x8jax import PID, PIDGains, evaluate_policy, make_params
-from x8jax.evaluate import Trajectory, episode_metrics, seed_statistics, summarize_episodes
+from x8jax.evaluate import (Trajectory, episode_metrics, rollout_targets, seed_statistics,
+                            summarize_episodes)
+from x8jax.targets import targets_rad
 
 # Issue 2's acceptance: PID on the paper's no-wind targets (avg RMSE tolerance, fluct tolerance).
 PAPER_PID = {"easy": (0.0229, 0.10, 0.00040), "medium": (0.0612, 0.10, 0.00093),
@@ -20,6 +22,19 @@ def test_pid_reproduces_the_paper_without_wind(refs):
     assert m["fluct"] == pytest.approx(fluct, rel=0.25)
     assert m["rmse"] == pytest.approx((m["roll_rmse"] + m["pitch_rmse"]) / 2)
     assert m["n_out_of_bounds"] == 0 and m["n_seeds"] == 1 and m["rmse_sem"] is None
+
+
+def test_num_targets_flies_the_first_targets_of_the_set():
+    """``num_targets=2``: the metrics of the set's first two targets, flown on their own."""
+    gains = jax.tree.map(lambda x: jnp.asarray(x)[None], PIDGains())
+    params = make_params("nominal")
+    m = evaluate_policy(PID, gains, params, "easy", num_targets=2)
+    traj = rollout_targets(PID, PIDGains(), params, jnp.asarray(targets_rad("easy")[:2]),
+                           jax.random.PRNGKey(0), 2000)
+    expected = summarize_episodes(episode_metrics(traj))
+    assert m["rmse"] == pytest.approx(float(expected["rmse"]), rel=1e-5)
+    assert m["rmse"] != pytest.approx(evaluate_policy(PID, gains, params, "easy")["rmse"],
+                                      rel=1e-3)
 
 
 def make_traj(errors, surfaces, out_of_bounds_at=None):

@@ -145,9 +145,10 @@ def seed_statistics(per_seed: dict) -> dict:
 
 
 def evaluate_policy(policy: Policy, policy_params_batch, env_params: EnvParams, refs: str,
-                    key=None, num_steps: int = 2000) -> dict:
-    """Protocol metrics (mean and SEM across seeds) on one of the paper's reference sets."""
+                    key=None, num_steps: int = 2000, num_targets: int | None = None) -> dict:
+    """Protocol metrics (mean and SEM across seeds) on one of the paper's reference sets, or on
+    its first ``num_targets`` targets (a cheaper figure for side-by-side comparisons)."""
     key = jax.random.PRNGKey(0) if key is None else key
     per_seed = make_evaluate(policy, num_steps)(
-        policy_params_batch, env_params, jnp.asarray(targets_rad(refs)), key)
+        policy_params_batch, env_params, jnp.asarray(targets_rad(refs)[:num_targets]), key)
     return seed_statistics(jax.device_get(per_seed))
