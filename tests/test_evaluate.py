@@ -35,6 +35,9 @@ def test_num_targets_flies_the_first_targets_of_the_set():
     assert m["rmse"] == pytest.approx(float(expected["rmse"]), rel=1e-5)
     assert m["rmse"] != pytest.approx(evaluate_policy(PID, gains, params, "easy")["rmse"],
                                       rel=1e-3)
+    for bad in (0, 26):
+        with pytest.raises(ValueError, match=f"num_targets={bad}: expected 1 to 25"):
+            evaluate_policy(PID, gains, params, "easy", num_targets=bad)
 
 
 def make_traj(errors, surfaces, out_of_bounds_at=None):

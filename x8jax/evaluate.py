@@ -149,6 +149,10 @@ def evaluate_policy(policy: Policy, policy_params_batch, env_params: EnvParams, 
     """Protocol metrics (mean and SEM across seeds) on one of the paper's reference sets, or on
     its first ``num_targets`` targets (a cheaper figure for side-by-side comparisons)."""
     key = jax.random.PRNGKey(0) if key is None else key
+    targets = targets_rad(refs)
+    if num_targets is not None and not 1 <= num_targets <= len(targets):
+        raise ValueError(f"num_targets={num_targets!r}: expected 1 to {len(targets)} (the "
+                         f"targets of {refs!r}) or None for all")
     per_seed = make_evaluate(policy, num_steps)(
-        policy_params_batch, env_params, jnp.asarray(targets_rad(refs)[:num_targets]), key)
+        policy_params_batch, env_params, jnp.asarray(targets[:num_targets]), key)
     return seed_statistics(jax.device_get(per_seed))
