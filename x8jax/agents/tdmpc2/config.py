@@ -121,8 +121,8 @@ class TDMPC2Config(PresetConfig):
                   "buffer_size": 100_000, "batch_size": 64},
         # Ours: TD-MPC2 as the paper defines it on the `small` model, with 4 environments per
         # seed planned for as one batch, each action held 2 frames (50 Hz decisions), one
-        # update (batch 128) per vector step of 8 frames, the airspeed centred and scaled, 300k
-        # frames per seed. It trains with the paper's planner settings at `small`'s sizes and
+        # update (batch 128) per vector step of 8 frames, the airspeed centred and scaled, 400k
+        # frames per seed (about 51 minutes for 2 seeds with evaluation on a 2-core CPU). It trains with the paper's planner settings at `small`'s sizes and
         # evaluates with the same sizes searching near the prior: each plan starts at the
         # prior's deterministic sequence with std 0.2 (the paper's warm start and std 2 let the
         # search exploit the small model's errors). Beyond the paper in every one of those
@@ -131,8 +131,8 @@ class TDMPC2Config(PresetConfig):
                  "num_elites": 16, "num_pi_trajs": 8, "iterations": 3,
                  "eval_num_samples": 128, "eval_num_elites": 16, "eval_num_pi_trajs": 8,
                  "eval_iterations": 3, "eval_max_std": 0.2, "eval_plan_start": "prior",
-                 "total_steps": 300_000, "seed_steps": 8_000,
-                 "steps_per_iteration": 125, "buffer_size": 300_000, "batch_size": 128,
+                 "total_steps": 400_000, "seed_steps": 8_000,
+                 "steps_per_iteration": 125, "buffer_size": 400_000, "batch_size": 128,
                  "obs_scaling": True, "num_envs": 4, "action_repeat": 2, "updates_per_step": 1},
         # The experiments' quick sweep, sized by cost: the planner flies every step of up to 8
         # evaluation sets, so evaluation keeps this small planner. 10k steps are too few to
