@@ -1,8 +1,17 @@
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 
+import jax
 import pytest
 
 from experiments.__main__ import main
+from x8jax.agents import checkpoint
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 RECORD_KEYS = {"controller", "variant", "scenario", "level", "refs", "n_seeds", "rmse",
                "rmse_sem", "roll_rmse", "pitch_rmse", "fluct", "fluct_sem", "n_out_of_bounds"}
@@ -59,3 +68,72 @@ def test_list_gives_runs_and_cost_estimates_per_preset(capsys):
     assert 1 <= minutes <= 15  # 750k steps x 5 seeds at the measured rate, plus evaluation
     assert main(["list", "--preset", "huge"]) == 2
     assert "unknown preset 'huge'" in capsys.readouterr().err
+
+
+def sweep_command(out):
+    """The PID and PPO `tiny` on the no-wind sets, 2 seeds: a whole sweep in about a minute."""
+    return [sys.executable, "-m", "experiments", "run", "nominal", "--algos", "pid,ppo",
+            "--preset", "tiny", "--seeds", "2", "--out", str(out)]
+
+
+@pytest.fixture(scope="module")
+def whole_sweep(tmp_path_factory):
+    """One uninterrupted sweep in its own process, and the environment it ran with: a
+    persistent compilation cache the kill-and-rerun test's processes reuse."""
+    root = tmp_path_factory.mktemp("sweep")
+    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(root / "jax-cache"),
+           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "PYTHONPATH": ROOT}
+    out = root / "whole"
+    subprocess.run(sweep_command(out), cwd=ROOT, env=env, check=True, capture_output=True)
+    return out, env
+
+
+def test_experiments_command_trains_and_records_ppo(whole_sweep):
+    out, _ = whole_sweep
+    records = json.loads((out / "summary.json").read_text())
+    assert {(r["controller"], r["variant"], r["refs"]) for r in records} == {
+        (c, "base", refs) for c in ("pid", "ppo") for refs in ("easy", "medium", "hard")}
+    record = next(r for r in records if r["controller"] == "ppo")
+    assert record["n_seeds"] == 2 and record["train_env_steps"] == 2048
+    assert record["train_seeds"] == [1, 2164] and record["paper_rmse"] == 0.0313
+    assert record["policy_path"].startswith(str(out / "runs" / "ppo-base-nominal-tiny-2seeds-"))
+    saved = checkpoint.load_policy(record["policy_path"])
+    assert jax.tree.leaves(saved.params)[0].shape[0] == 2
+    assert "ppo" in (out / "summary.md").read_text()
+    report = (out / "report.md").read_text()
+    assert "preset `tiny`" in report and "| ppo | base | nominal | 2 | 2,048 |" in report
+    curve = out / "figures" / "learning_eval_rmse_nominal.png"
+    assert f"]({curve.relative_to(out)})" in report and curve.stat().st_size > 10_000
+
+
+def numbers(out):
+    """Every record's key and measured values (times and paths left out)."""
+    records = json.loads((out / "summary.json").read_text())
+    keep = ("rmse", "fluct", "roll_rmse", "pitch_rmse", "rmse_per_seed", "n_out_of_bounds")
+    return {(r["controller"], r["variant"], r["config_id"], r["refs"]):
+            {k: r[k] for k in keep if k in r} for r in records}
+
+
+def test_sigkill_mid_sweep_then_rerun_gives_the_uninterrupted_numbers(whole_sweep, tmp_path):
+    """A sweep killed (SIGKILL) between an agent's evaluations and run again skips what is
+    done, flies the rest from the saved policy and ends with the uninterrupted sweep's records."""
+    whole, env = whole_sweep
+    broken = tmp_path / "broken"
+    proc = subprocess.Popen(sweep_command(broken), cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    summary = broken / "summary.json"
+    while not (summary.exists() and len(json.loads(summary.read_text() or "[]")) >= 4):
+        assert proc.poll() is None and time.time() < deadline, "sweep ended before the kill"
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    partial = numbers(broken)
+    assert 4 <= len(partial) < 6  # killed inside PPO's evaluations: PID done, PPO in part
+
+    rerun = subprocess.run(sweep_command(broken), cwd=ROOT, env=env, check=True,
+                           capture_output=True, text=True)
+    assert "pid/base: all 3 done, skipped" in rerun.stdout
+    assert numbers(broken) == numbers(whole)
+    assert all(numbers(broken)[k] == v for k, v in partial.items())

@@ -1,7 +1,6 @@
 """PPO on a tiny budget: it learns, it is reproducible, seeds and hyperparameters vmap, CAPS
-smooths, a saved policy evaluates as before, and the experiments command trains it."""
-
-import json
+smooths and a saved policy evaluates as before (the experiments command that trains it:
+tests/test_experiments_cli.py)."""
 
 import chex
 import jax
@@ -13,7 +12,7 @@ from model_free_checks import (check_api_boundaries_fail_clearly, check_determin
                                check_saved_policy_evaluates_identically, final, models,
                                module_fixtures)
 from x8jax import make_params
-from x8jax.agents import checkpoint, ppo
+from x8jax.agents import ppo
 from x8jax.agents.common import run_training
 
 # A short no-wind task: 4 s episodes, 82k steps per model.
@@ -83,24 +82,3 @@ def test_api_boundaries_fail_clearly(trainer, together):
 
 def test_saved_policy_evaluates_identically(together, tmp_path):
     check_saved_policy_evaluates_identically("ppo", ppo.POLICY, CONFIG, together, TASK, tmp_path)
-
-
-def test_experiments_command_trains_and_records_ppo(tmp_path):
-    from experiments.__main__ import main
-    out = tmp_path / "out"
-    assert main(["run", "nominal", "--algos", "pid,ppo", "--variants", "base", "--preset",
-                 "tiny", "--seeds", "2", "--out", str(out)]) == 0
-    records = json.loads((out / "summary.json").read_text())
-    assert {(r["controller"], r["variant"], r["refs"]) for r in records} == {
-        (c, "base", refs) for c in ("pid", "ppo") for refs in ("easy", "medium", "hard")}
-    record = next(r for r in records if r["controller"] == "ppo")
-    assert record["n_seeds"] == 2 and record["train_env_steps"] == 2048
-    assert record["train_seeds"] == [1, 2164] and record["paper_rmse"] == 0.0313
-    assert record["policy_path"].startswith(str(out / "runs" / "ppo-base-nominal-tiny-2seeds-"))
-    saved = checkpoint.load_policy(record["policy_path"])
-    assert jax.tree.leaves(saved.params)[0].shape[0] == 2
-    assert "ppo" in (out / "summary.md").read_text()
-    report = (out / "report.md").read_text()
-    assert "preset `tiny`" in report and "| ppo | base | nominal | 2 | 2,048 |" in report
-    curve = out / "figures" / "learning_eval_rmse_nominal.png"
-    assert f"]({curve.relative_to(out)})" in report and curve.stat().st_size > 10_000

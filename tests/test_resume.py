@@ -1,13 +1,9 @@
 """Interrupted work is not lost: training resumes from its last chunk with the same bits, run
-fingerprints follow the configuration, and a sweep killed with SIGKILL and run again ends with
-the numbers of a sweep that was never interrupted."""
+fingerprints follow the configuration, and broken records and progress files name themselves.
+(A whole sweep killed with SIGKILL and run again: tests/test_experiments_cli.py.)"""
 
 import json
 import os
-import signal
-import subprocess
-import sys
-import time
 
 import jax
 import jax.numpy as jnp
@@ -20,7 +16,6 @@ from x8jax.agents import ppo, tdmpc2
 from x8jax.agents.common import run_training
 from x8jax.agents.resume import load_progress, save_progress
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 KEYS = jnp.stack([jax.random.PRNGKey(1), jax.random.PRNGKey(2)])
 
 
@@ -138,47 +133,6 @@ def test_fingerprint_follows_config_seeds_and_training_scenario():
               fingerprint(seeds=3), fingerprint(params=make_params("turbulence_mix")),
               fingerprint(params=nominal.replace(max_steps=1000))]
     assert len({fingerprint(), *others}) == 1 + len(others)
-
-
-def sweep_command(out):
-    return [sys.executable, "-m", "experiments", "run", "nominal", "--algos", "pid,ppo",
-            "--preset", "tiny", "--out", str(out)]
-
-
-def numbers(out):
-    """Every record's key and measured values (times and paths left out)."""
-    records = json.loads((out / "summary.json").read_text())
-    keep = ("rmse", "fluct", "roll_rmse", "pitch_rmse", "rmse_per_seed", "n_out_of_bounds")
-    return {(r["controller"], r["variant"], r["config_id"], r["refs"]):
-            {k: r[k] for k in keep if k in r} for r in records}
-
-
-def test_sigkill_mid_sweep_then_rerun_gives_the_uninterrupted_numbers(tmp_path):
-    """A sweep killed (SIGKILL) between an agent's evaluations and run again skips what is
-    done, flies the rest from the saved policy and ends with the uninterrupted sweep's records."""
-    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jax-cache"),
-           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "PYTHONPATH": ROOT}
-    whole, broken = tmp_path / "whole", tmp_path / "broken"
-    subprocess.run(sweep_command(whole), cwd=ROOT, env=env, check=True, capture_output=True)
-
-    proc = subprocess.Popen(sweep_command(broken), cwd=ROOT, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 300
-    summary = broken / "summary.json"
-    while not (summary.exists() and len(json.loads(summary.read_text() or "[]")) >= 4):
-        assert proc.poll() is None and time.time() < deadline, "sweep ended before the kill"
-        time.sleep(0.02)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert proc.returncode == -signal.SIGKILL
-    partial = numbers(broken)
-    assert 4 <= len(partial) < 6  # killed inside PPO's evaluations: PID done, PPO in part
-
-    rerun = subprocess.run(sweep_command(broken), cwd=ROOT, env=env, check=True,
-                           capture_output=True, text=True)
-    assert "pid/base: all 3 done, skipped" in rerun.stdout
-    assert numbers(broken) == numbers(whole)
-    assert all(numbers(broken)[k] == v for k, v in partial.items())
 
 
 def test_a_corrupt_saved_policy_names_its_file_and_the_way_out(tmp_path):
