@@ -1,3 +1,6 @@
+"""The sweep command: clear errors, the PID sweep, PPO trained and recorded, and a sweep
+killed with SIGKILL and run again ending with the uninterrupted sweep's numbers."""
+
 import json
 import os
 import signal
@@ -71,7 +74,8 @@ def test_list_gives_runs_and_cost_estimates_per_preset(capsys):
 
 
 def sweep_command(out):
-    """The PID and PPO `tiny` on the no-wind sets, 2 seeds: a whole sweep in about a minute."""
+    """The PID and PPO `tiny` on the no-wind sets, 2 seeds: a whole sweep in one to two
+    minutes."""
     return [sys.executable, "-m", "experiments", "run", "nominal", "--algos", "pid,ppo",
             "--preset", "tiny", "--seeds", "2", "--out", str(out)]
 

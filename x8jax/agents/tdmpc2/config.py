@@ -122,11 +122,12 @@ class TDMPC2Config(PresetConfig):
         # Ours: TD-MPC2 as the paper defines it on the `small` model, with 4 environments per
         # seed planned for as one batch, each action held 2 frames (50 Hz decisions), one
         # update (batch 128) per vector step of 8 frames, the airspeed centred and scaled, 400k
-        # frames per seed (about 51 minutes for 2 seeds with evaluation on a 2-core CPU). It trains with the paper's planner settings at `small`'s sizes and
-        # evaluates with the same sizes searching near the prior: each plan starts at the
-        # prior's deterministic sequence with std 0.2 (the paper's warm start and std 2 let the
-        # search exploit the small model's errors). Beyond the paper in every one of those
-        # settings (docs/tdmpc2.md, "`fast`: planning near the prior").
+        # frames per seed (2 seeds with evaluation: about 51 minutes on a 2-core CPU). It trains
+        # with the paper's planner settings at `small`'s sizes and evaluates with the same sizes
+        # searching near the prior: each plan starts at the prior's deterministic sequence with
+        # std 0.2 (the paper's warm start and std 2 let the search exploit the small model's
+        # errors). Beyond the paper in every one of those settings (docs/tdmpc2.md, "`fast`:
+        # planning near the prior" and "`fast` at 400k frames").
         "fast": {"latent_dim": 64, "enc_dim": 64, "mlp_dim": 64, "num_q": 2, "num_samples": 128,
                  "num_elites": 16, "num_pi_trajs": 8, "iterations": 3,
                  "eval_num_samples": 128, "eval_num_elites": 16, "eval_num_pi_trajs": 8,
