@@ -354,31 +354,36 @@ class AttitudeEnv:
 
     def step(self, key, state: EnvState, action, params: EnvParams):
         """One step; a finished episode is replaced by a fresh one (``info["final_obs"]``),
-        drawn from the second half of ``split(key)`` (`reset_where`)."""
-        key_step, key_reset = jax.random.split(key)
+        drawn from the second half of ``split(key)`` (`reset_where`); the first half is the
+        step's (turbulence noise)."""
         obs, next_state, reward, terminated, truncated, info = self.step_env(
-            key_step, state, action, params)
-        reset_obs, next_state = self.reset_where(terminated | truncated, key_reset, params, obs,
+            jax.random.split(key)[0], state, action, params)
+        reset_obs, next_state = self.reset_where(terminated | truncated, key, params, obs,
                                                  next_state)
         info = {**info, "final_obs": obs}
         return reset_obs, next_state, reward, terminated, truncated, info
 
     def reset_where(self, done, key, params: EnvParams, obs, state: EnvState):
-        """``reset(key, params)`` where ``done``, else ``(obs, state)``.
+        """``reset(split(key)[1], params)`` where ``done``, else ``(obs, state)``.
 
         ``auto_reset="select"`` computes the reset and selects. ``"rows"`` computes it only
         where needed: a `lax.cond` for one environment and, under `vmap` (a custom batching
         rule, so not differentiable), the finished rows gathered in blocks of
         ``max(1, batch // 16)`` and reset in a while loop that runs no block when no episode
-        ended. Each row's reset is the one the row draws alone."""
+        ended. Each row's reset is the one the row draws alone. The reset key is split off
+        inside, so in ``"rows"`` only the finished rows pay for it (and a step whose own key
+        goes unused, no wind, splits none)."""
+        def fresh_episode(key, params):
+            return self.reset(jax.random.split(key)[1], params)
+
         if self.auto_reset == "select":
-            reset_obs, reset_state = self.reset(key, params)
+            reset_obs, reset_state = fresh_episode(key, params)
             return jax.tree.map(lambda r, x: jnp.where(done, r, x), (reset_obs, reset_state),
                                 (obs, state))
 
         @jax.custom_batching.custom_vmap
         def select(done, key, params, obs, state):
-            return jax.lax.cond(done, lambda: self.reset(key, params), lambda: (obs, state))
+            return jax.lax.cond(done, lambda: fresh_episode(key, params), lambda: (obs, state))
 
         @select.def_vmap
         def select_rows(batch, in_batched, done, key, params, obs, state):
@@ -397,7 +402,7 @@ class AttitudeEnv:
                 taken = jnp.minimum(rows, batch - 1)
                 row_params = jax.tree.map(lambda x, b: x[taken] if b else x, params,
                                           params_batched)
-                new_obs, new_state = jax.vmap(self.reset, in_axes=(0, params_axes))(
+                new_obs, new_state = jax.vmap(fresh_episode, in_axes=(0, params_axes))(
                     key[taken], row_params)
                 put = lambda old, new: old.at[rows].set(new, mode="drop")
                 return (pending.at[rows].set(False, mode="drop"), put(obs, new_obs),
