@@ -194,6 +194,21 @@ def observation(attitude, airspeed, rates, errors, alpha, beta, last_action, err
                             jnp.stack([alpha, beta]), last_action, error_integral])
 
 
+# Ours, for learners that opt in (TD-MPC2's and SAC's ``obs_scaling``, APG always): the
+# airspeed, about 60 km/h, centred on the airspeed loop's 60 km/h reference and scaled by
+# 10 km/h; raw, its constant offset dominates a network's first layer. Every other entry is
+# centred near 0 in its own unit (rad, rad/s, [-1, 1], rad s) and left as it is; the error
+# integrals spread widely only in poor flights (docs/tdmpc2.md has the spreads).
+_AIRSPEED = OBS_NAMES.index("airspeed_kmh")
+OBS_CENTRE = tuple(60.0 if i == _AIRSPEED else 0.0 for i in range(OBS_SIZE))
+OBS_SCALE = tuple(10.0 if i == _AIRSPEED else 1.0 for i in range(OBS_SIZE))
+
+
+def scale_obs(obs):
+    """Observations centred and scaled to unit order (`OBS_CENTRE`, `OBS_SCALE`)."""
+    return (obs - jnp.asarray(OBS_CENTRE, obs.dtype)) / jnp.asarray(OBS_SCALE, obs.dtype)
+
+
 def airspeed_throttle(params: EnvParams, airspeed, integral):
     """The airspeed PI on the throttle: ``(throttle, new integral)`` for the airspeed [m/s]
     and the integral so far of the error [km/h s]."""

@@ -16,12 +16,12 @@ that left its bounds mid-window) are zeroed rather than applied.
 
 The policy is PPO's actor network (the same 64-64 tanh MLP and orthogonal init), with two
 changes a gradient needs: the action is squashed by tanh rather than clipped (a clipped action
-passes no gradient once it saturates), and the observation is scaled by fixed `OBS_SCALE`
-(the airspeed, about 60 km/h, would otherwise saturate the first layer). The critic's head
-starts at gain 0.01, so the bootstrap starts near zero rather than at a random function whose
-gradient would steer the first windows. Presets are ours (``fast``, ``quick``, ``tiny``;
-``paper`` is the experiments' name for the full budget and takes ``fast``'s settings, as no
-paper trains this agent).
+passes no gradient once it saturates), and the observation is centred and scaled by the fixed
+`x8jax.env.scale_obs` (the airspeed, about 60 km/h, would otherwise saturate the first layer).
+The critic's head starts at gain 0.01, so the bootstrap starts near zero rather than at a
+random function whose gradient would steer the first windows. Presets are ours (``fast``,
+``quick``, ``tiny``; ``paper`` is the experiments' name for the full budget and takes
+``fast``'s settings, as no paper trains this agent).
 """
 
 from __future__ import annotations
@@ -40,14 +40,8 @@ from x8jax.agents.common import (EpisodeStats, PresetConfig, Trainer, adam, chec
                                  finite_obs, make_periodic_eval, maybe_evaluate, mean_finished,
                                  model_hyper, reset_envs, train_from)
 from x8jax.agents.networks import init_mlp, mlp
-from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
+from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams, scale_obs
 from x8jax.policies import Policy, no_state
-
-# (offset, scale) per observation (`x8jax.env.OBS_NAMES`): the airspeed about the 60 km/h the
-# throttle holds, in units of 10 km/h; the rest in their own units (rad, rad/s, rad s).
-OBS_OFFSET = jnp.zeros(OBS_SIZE).at[2].set(60.0)
-OBS_SCALE = jnp.ones(OBS_SIZE).at[2].set(10.0)
-
 
 @struct.dataclass
 class APGHyper:
@@ -129,23 +123,19 @@ def init_params(key, config: APGConfig) -> dict:
                                + (0.01,))}
 
 
-def scaled(obs):
-    return (obs - OBS_OFFSET.astype(obs.dtype)) / OBS_SCALE.astype(obs.dtype)
-
-
 def apg_act(actor, policy_state, obs, key):
     """The deterministic action tanh(MLP(scaled obs))."""
     del key
     chex.assert_axis_dimension(obs, -1, OBS_SIZE,
                                custom_message=f"APG acts on {OBS_SIZE}-value observations")
-    return jnp.tanh(mlp(actor, scaled(obs), "tanh")), policy_state
+    return jnp.tanh(mlp(actor, scale_obs(obs), "tanh")), policy_state
 
 
 POLICY = Policy(init=no_state, act=apg_act)
 
 
 def value(critic, obs):
-    return mlp(critic, scaled(obs), "tanh")[..., 0]
+    return mlp(critic, scale_obs(obs), "tanh")[..., 0]
 
 
 def optimizer(learning_rate, max_grad_norm):

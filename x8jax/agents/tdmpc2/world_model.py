@@ -18,16 +18,9 @@ import jax
 import jax.numpy as jnp
 
 from x8jax.agents.tdmpc2.config import TDMPC2Config
-from x8jax.env import OBS_NAMES
+from x8jax.env import scale_obs
 
 MODEL_PARTS = ("encoder", "dynamics", "reward", "q")  # trained by the world-model loss
-# Ours (``obs_scaling``): the airspeed, about 60 km/h, centred on the airspeed loop's 60 km/h
-# reference and scaled by 10 km/h. Raw, its constant offset dominates the encoder's first
-# LayerNorm. Every other entry is centred near 0 (rad, rad/s, [-1, 1], rad s) and left as it
-# is; the error integrals spread widely only in poor flights (docs/tdmpc2.md has the spreads).
-_AIRSPEED = OBS_NAMES.index("airspeed_kmh")
-OBS_CENTRE = tuple(60.0 if i == _AIRSPEED else 0.0 for i in range(len(OBS_NAMES)))
-OBS_SCALE = tuple(10.0 if i == _AIRSPEED else 1.0 for i in range(len(OBS_NAMES)))
 LAYER_NORM_EPS = 1e-5
 INIT_STD = 0.02
 
@@ -149,11 +142,6 @@ def init_params(config: TDMPC2Config, key, obs_dim: int, action_dim: int, dtype=
         "q": jax.vmap(lambda k: init_mlp(k, za, hidden, config.num_bins, dtype,
                                          zero_out=True))(q_keys),
     }
-
-
-def scale_obs(obs):
-    """Observations centred and scaled to unit order (ours, ``obs_scaling``; see `OBS_CENTRE`)."""
-    return (obs - jnp.asarray(OBS_CENTRE, obs.dtype)) / jnp.asarray(OBS_SCALE, obs.dtype)
 
 
 def encode(config: TDMPC2Config, params, obs):
