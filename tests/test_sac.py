@@ -1,6 +1,8 @@
 """SAC on a tiny budget: it learns, it is reproducible, seeds and hyperparameters vmap, CAPS
 smooths the policy, and a saved policy evaluates as before."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,6 +15,7 @@ from model_free_checks import (check_api_boundaries_fail_clearly, check_determin
                                check_saved_policy_evaluates_identically, final, models,
                                module_fixtures)
 from x8jax import AttitudeEnv, fixed_target, make_params, targets_rad
+from x8jax.env import scale_obs
 from x8jax.agents import sac
 from x8jax.agents.common import run_training
 from x8jax.params import DEG
@@ -170,6 +173,23 @@ def test_updates_per_step_sets_the_number_of_gradient_steps(parallel_states):
     assert counts == {"q": updates, "actor": updates // PARALLEL.policy_frequency
                       * PARALLEL.policy_frequency}, counts
     assert np.isfinite(metrics["q_loss"]) and np.isfinite(metrics["actor_loss"])
+
+
+def test_obs_scaling_stores_scaled_observations_and_flies_them(parallel_states):
+    """With ``obs_scaling`` the random steps are the same (uniform actions) and the buffer holds
+    `scale_obs` of what it holds without; the evaluation policy scales the env's observation."""
+    config = dataclasses.replace(PARALLEL, obs_scaling=True)
+    scaled, _ = jax.jit(sac.make_trainer(config, TASK).init)(jax.random.PRNGKey(3), config.hyper)
+    raw, held = parallel_states[0], int(parallel_states[0].buffer.size)
+    for name in ("obs", "next_obs", "bootstrap_obs"):
+        np.testing.assert_allclose(scaled.buffer.data[name][:held],
+                                   scale_obs(raw.buffer.data[name][:held]), rtol=1e-6, atol=1e-6)
+    assert np.abs(scaled.buffer.data["obs"][:held, 2]).max() < 1.0  # airspeed, was ~60 km/h
+    obs = raw.buffer.data["obs"][:8]
+    actor = scaled.params["actor"]
+    np.testing.assert_array_equal(sac.policy_for(config).act(actor, (), obs, None)[0],
+                                  sac.POLICY.act(actor, (), scale_obs(obs), None)[0])
+    assert sac.policy_for(PARALLEL) is sac.POLICY
 
 
 def test_critic_layer_norm_makes_the_q_heads_scale_invariant():

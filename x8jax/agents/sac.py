@@ -13,7 +13,9 @@ observation as ``next_obs`` and only termination zeroes the next value. CAPS add
 
 Opt-in settings of ours (off in ``paper``; the ``fast`` preset uses them, docs/sac.md):
 ``num_envs`` environments per vector step, ``updates_per_step`` updates after each,
-LayerNorm critics (``critic_layer_norm``) and n-step targets (``n_step``, `n_step_transition`).
+LayerNorm critics (``critic_layer_norm``), n-step targets (``n_step``, `n_step_transition`) and
+the observation centred and scaled (``obs_scaling``, `x8jax.env.scale_obs`: the agent, its
+buffer and its evaluation policy see only scaled observations).
 
 One iteration is a block of ``steps_per_iteration`` environment steps with their updates;
 ``make_train(config, env_params) -> train(key, hyper=None)``, vmappable over keys and `SACHyper`.
@@ -42,7 +44,7 @@ from x8jax.agents.common import (EpisodeStats, PresetConfig, Trainer, adam, chec
 from x8jax.agents.networks import init_mlp, mlp, normal_log_prob
 from x8jax.agents.normalization import RewardNormalizer
 from x8jax.agents.replay import ReplayBuffer
-from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
+from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams, scale_obs
 from x8jax.policies import Policy, no_state
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -82,6 +84,7 @@ class SACConfig(PresetConfig):
     updates_per_step: int = 1  # gradient updates (Q, and the delayed policy) per vector step
     critic_layer_norm: bool = False  # LayerNorm in the twin Qs' hidden layers
     n_step: int = 1  # n-step TD targets (1: the paper's one-step target)
+    obs_scaling: bool = False  # the airspeed centred and scaled (x8jax.env.scale_obs)
     eval_every: int = 50  # iterations between periodic evaluations (and after the last)
     eval_targets: int = 4  # per reference set (easy, medium)
     eval_steps: int = 1000
@@ -187,6 +190,18 @@ def sac_act(actor_params, policy_state, obs, key):
 
 
 POLICY = Policy(init=no_state, act=sac_act)
+SCALED_POLICY = Policy(init=no_state, act=lambda actor_params, policy_state, obs, key: sac_act(
+    actor_params, policy_state, scale_obs(obs), key))
+
+
+def policy_for(config: SACConfig) -> Policy:
+    """The `Policy` that flies a trained actor of ``config`` (scaling its observation)."""
+    return SCALED_POLICY if config.obs_scaling else POLICY
+
+
+def agent_obs(config: SACConfig, obs):
+    """The observation as the agent sees and stores it."""
+    return scale_obs(obs) if config.obs_scaling else obs
 
 
 def q_values(q_params, obs, action, layer_norm: bool = False):
@@ -339,6 +354,7 @@ def env_step(env: AttitudeEnv, env_params: EnvParams, config: SACConfig, s: SACS
     next_obs, env_state, reward, terminated, truncated, info = jax.vmap(
         env.step, in_axes=(0, 0, 0, None))(
         jax.random.split(k_env, config.num_envs), s.env_state, action, env_params)
+    next_obs, final_obs = agent_obs(config, next_obs), agent_obs(config, info["final_obs"])
     done = terminated | truncated
     normalizer, stored_reward = s.normalizer.step(
         reward, terminated, truncated, s.hyper.gamma, config.normalize_reward,
@@ -346,7 +362,7 @@ def env_step(env: AttitudeEnv, env_params: EnvParams, config: SACConfig, s: SACS
     episodes, finished_return, finished_length = s.episodes.step(reward, done)
     transition = {
         "obs": s.obs, "action": action, "reward": stored_reward,
-        "next_obs": jnp.where(done[:, None], finite_obs(info["final_obs"]), next_obs),
+        "next_obs": jnp.where(done[:, None], finite_obs(final_obs), next_obs),
         "terminated": terminated, "ended": done}
     s = s.replace(env_state=env_state, obs=next_obs, normalizer=normalizer, episodes=episodes)
     if config.n_step > 1:
@@ -365,6 +381,7 @@ def initial_state(config: SACConfig, env: AttitudeEnv, env_params: EnvParams, hy
     log_alpha = jnp.log(hyper.initial_alpha)
     opts = optimizers(hyper)
     obs, env_state = reset_envs(env, env_params, k_env, config.num_envs)
+    obs = agent_obs(config, obs)
     example = {"obs": obs[0], "action": jnp.zeros((ACTION_SIZE,), dtype),
                "reward": jnp.zeros((), dtype), "next_obs": obs[0],
                "terminated": jnp.asarray(False), "ended": jnp.asarray(False)}
@@ -388,7 +405,8 @@ def make_trainer(config: SACConfig, env_params: EnvParams, env: AttitudeEnv = At
     """SAC as a `Trainer`: ``init`` takes the uniformly random steps, each iteration
     ``steps_per_iteration`` steps with their updates."""
     config.validate()
-    periodic_eval = make_periodic_eval(POLICY, env_params, config.eval_targets, config.eval_steps)
+    policy = policy_for(config)
+    periodic_eval = make_periodic_eval(policy, env_params, config.eval_targets, config.eval_steps)
     step = functools.partial(env_step, env, env_params, config)
     policy_update = functools.partial(update_policy, config=config)
     n_envs = config.num_envs
@@ -461,7 +479,7 @@ def make_trainer(config: SACConfig, env_params: EnvParams, env: AttitudeEnv = At
         return s, metrics
 
     return Trainer(init=init, update=update, policy_params=lambda s: s.params["actor"],
-                   policy=POLICY, num_iterations=config.num_iterations,
+                   policy=policy, num_iterations=config.num_iterations,
                    env_steps_per_iteration=n_envs * config.steps_per_iteration,
                    env_steps_init=n_envs * config.random_steps, default_hyper=config.hyper)
 
@@ -475,5 +493,5 @@ AVP_CLIPS = (0.25, 0.25, 0.5)  # the paper's AVP reward clips for SAC (c_phi, c_
 
 registry.register(registry.Algorithm(
     name="sac", config_type=SACConfig, make_trainer=make_trainer,
-    policy=lambda config: POLICY, variants=registry.paper_variants("caps_lambda", AVP_CLIPS),
+    policy=policy_for, variants=registry.paper_variants("caps_lambda", AVP_CLIPS),
     wind_variant="caps", description="SAC as the paper's CleanRL code ran it"))
