@@ -146,7 +146,8 @@ def parse_overrides(settings, runs, preset: str) -> dict:
     """``--set`` items as ``{algorithm: {field: value}}`` for the trained algorithms of ``runs``.
 
     ``KEY=VALUE`` sets the field of every algorithm that has it, ``ALGO.KEY=VALUE`` of ``ALGO``
-    only; VALUE is read as the field's type (a number, bool, tuple or string). Every run's
+    only; VALUE is read as the field's type (a number, bool (True/true, False/false), tuple or
+    string). Every run's
     config is built with the result, so an unknown field or an inconsistent value is an error
     before any work (naming the fields there are)."""
     from experiments.controllers import get_controller
@@ -201,13 +202,16 @@ def typed_value(item: str, current, text: str):
         current = current.item()  # a hyperparameter stored as a scalar array
     expected = next((kind for kind in (bool, int, float, tuple) if isinstance(current, kind)),
                     None)
+    if expected is bool and text.strip().lower() in ("true", "false"):
+        value = text.strip().lower() == "true"  # true/false as well as Python's True/False
     if expected is float and type(value) is int:
         value = float(value)
     if expected is tuple and isinstance(value, list):
         value = tuple(value)
     if expected is not None and type(value) is not expected:
-        raise ValueError(f"--set {item!r}: the field takes a {expected.__name__} (preset value "
-                         f"{current!r})")
+        kind = {bool: "a bool (True or False)", int: "an int", float: "a float",
+                tuple: "a tuple"}[expected]
+        raise ValueError(f"--set {item!r}: the field takes {kind} (preset value {current!r})")
     return value
 
 

@@ -33,6 +33,9 @@ def test_set_overrides_one_field_and_shows_it_in_the_dry_run(capsys):
                                 "tiny")
     assert overrides == {"ppo": {"num_envs": 4, "hidden": (32, 32), "caps_lambda": 0.0}}
     assert type(overrides["ppo"]["caps_lambda"]) is float  # read as the field's type
+    for text, value in (("true", True), ("True", True), ("false", False), ("FALSE", False)):
+        assert parse_overrides([f"sac.obs_scaling={text}"], expand("nominal", ["sac"]),
+                               "tiny") == {"sac": {"obs_scaling": value}}
     # A field that takes a name or a number (TD-MPC2's discount, "heuristic" by default).
     runs = expand("nominal", ["tdmpc2"])
     assert parse_overrides(["discount=0.97", "tdmpc2.eval_action=mean"], runs, "tiny") == {
@@ -44,7 +47,8 @@ def test_set_overrides_one_field_and_shows_it_in_the_dry_run(capsys):
 @pytest.mark.parametrize("setting,message", [
     ("ppo.no_such_field=1", "unknown field 'no_such_field'; the fields are ppo: "),
     ("no_such_field=1", "sac: "),
-    ("ppo.num_envs=two", "the field takes a int"),
+    ("ppo.num_envs=two", "the field takes an int"),
+    ("sac.obs_scaling=yes", "the field takes a bool (True or False) (preset value False)"),
     ("ppo.num_envs=0", "num_envs must be a positive integer"),
     ("tdmpc2.horizon=3", "'tdmpc2' is not trained in this run; trained: ['ppo', 'sac']"),
     ("learning_rate", "expected KEY=VALUE"),
