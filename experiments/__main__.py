@@ -147,9 +147,8 @@ def parse_overrides(settings, runs, preset: str) -> dict:
 
     ``KEY=VALUE`` sets the field of every algorithm that has it, ``ALGO.KEY=VALUE`` of ``ALGO``
     only; VALUE is read as the field's type (a number, bool (True/true, False/false), tuple or
-    string). Every run's
-    config is built with the result, so an unknown field or an inconsistent value is an error
-    before any work (naming the fields there are)."""
+    string). Every run's config is built with the result, so an unknown field or an
+    inconsistent value is an error before any work (naming the fields there are)."""
     from experiments.controllers import get_controller
     trained = {r.controller: get_controller(r.controller).algorithm for r in runs}
     trained = {name: algorithm for name, algorithm in trained.items() if algorithm is not None}

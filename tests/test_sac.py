@@ -190,6 +190,8 @@ def test_obs_scaling_stores_scaled_observations_and_flies_them(parallel_states):
     np.testing.assert_array_equal(sac.policy_for(config).act(actor, (), obs, None)[0],
                                   sac.POLICY.act(actor, (), scale_obs(obs), None)[0])
     assert sac.policy_for(PARALLEL) is sac.POLICY
+    with pytest.raises(ValueError, match=r"end in 14 values \(phi, .*got shape \(8, 13\)"):
+        sac.policy_for(config).act(actor, (), obs[:, :13], None)
 
 
 def test_critic_layer_norm_makes_the_q_heads_scale_invariant():

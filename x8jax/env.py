@@ -206,6 +206,9 @@ OBS_SCALE = tuple(10.0 if i == _AIRSPEED else 1.0 for i in range(OBS_SIZE))
 
 def scale_obs(obs):
     """Observations centred and scaled to unit order (`OBS_CENTRE`, `OBS_SCALE`)."""
+    if jnp.shape(obs)[-1:] != (OBS_SIZE,):
+        raise ValueError(f"observations end in {OBS_SIZE} values ({', '.join(OBS_NAMES)}); "
+                         f"got shape {jnp.shape(obs)}")
     return (obs - jnp.asarray(OBS_CENTRE, obs.dtype)) / jnp.asarray(OBS_SCALE, obs.dtype)
 
 

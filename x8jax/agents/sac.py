@@ -190,8 +190,14 @@ def sac_act(actor_params, policy_state, obs, key):
 
 
 POLICY = Policy(init=no_state, act=sac_act)
-SCALED_POLICY = Policy(init=no_state, act=lambda actor_params, policy_state, obs, key: sac_act(
-    actor_params, policy_state, scale_obs(obs), key))
+
+
+def scaled_sac_act(actor_params, policy_state, obs, key):
+    """`sac_act` on the scaled observation (``obs_scaling``)."""
+    return sac_act(actor_params, policy_state, scale_obs(obs), key)
+
+
+SCALED_POLICY = Policy(init=no_state, act=scaled_sac_act)
 
 
 def policy_for(config: SACConfig) -> Policy:
