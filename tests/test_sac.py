@@ -175,22 +175,30 @@ def test_updates_per_step_sets_the_number_of_gradient_steps(parallel_states):
     assert np.isfinite(metrics["q_loss"]) and np.isfinite(metrics["actor_loss"])
 
 
-def test_obs_scaling_stores_scaled_observations_and_flies_them(parallel_states):
-    """With ``obs_scaling`` the random steps are the same (uniform actions) and the buffer holds
-    `scale_obs` of what it holds without; the evaluation policy scales the env's observation."""
-    config = dataclasses.replace(PARALLEL, obs_scaling=True)
-    scaled, _ = jax.jit(sac.make_trainer(config, TASK).init)(jax.random.PRNGKey(3), config.hyper)
-    raw, held = parallel_states[0], int(parallel_states[0].buffer.size)
-    for name in ("obs", "next_obs", "bootstrap_obs"):
-        np.testing.assert_allclose(scaled.buffer.data[name][:held],
-                                   scale_obs(raw.buffer.data[name][:held]), rtol=1e-6, atol=1e-6)
-    assert np.abs(scaled.buffer.data["obs"][:held, 2]).max() < 1.0  # airspeed, was ~60 km/h
-    obs = raw.buffer.data["obs"][:8]
-    actor = scaled.params["actor"]
+def test_obs_scaling_stores_scaled_observations_and_flies_them():
+    """With ``obs_scaling`` one uniform random step, in 1-step episodes (so the stored next
+    observation is the finished episode's last one), stores `scale_obs` of what it stores
+    without, and the agent carries on from the scaled fresh episode; the evaluation policy
+    scales the env's observation."""
+    task, keys = make_params("nominal", max_steps=1), jax.random.split(jax.random.PRNGKey(3), 4)
+    stepped = {}
+    for scaling in (False, True):
+        config = dataclasses.replace(PARALLEL, n_step=1, obs_scaling=scaling)
+        start = sac.initial_state(config, AttitudeEnv(), task, config.hyper, *keys[:3])
+        stepped[scaling] = jax.jit(lambda s, k: sac.env_step(AttitudeEnv(), task, config, s, k,
+                                                             uniform=True)[:2])(start, keys[3])
+    (raw, raw_stored), (scaled, stored) = stepped[False], stepped[True]
+    assert bool(raw_stored["ended"].all())
+    for name in ("obs", "next_obs"):
+        np.testing.assert_allclose(stored[name], scale_obs(raw_stored[name]), rtol=1e-6,
+                                   atol=1e-6)
+    np.testing.assert_allclose(scaled.obs, scale_obs(raw.obs), rtol=1e-6, atol=1e-6)
+    assert np.abs(stored["next_obs"][:, 2]).max() < 1.0  # the airspeed, ~60 km/h raw
+    obs, actor = raw_stored["obs"], scaled.params["actor"]
     np.testing.assert_array_equal(sac.policy_for(config).act(actor, (), obs, None)[0],
                                   sac.POLICY.act(actor, (), scale_obs(obs), None)[0])
     assert sac.policy_for(PARALLEL) is sac.POLICY
-    with pytest.raises(ValueError, match=r"end in 14 values \(phi, .*got shape \(8, 13\)"):
+    with pytest.raises(ValueError, match=r"end in 14 values \(phi, .*got shape \(4, 13\)"):
         sac.policy_for(config).act(actor, (), obs[:, :13], None)
 
 
