@@ -92,11 +92,11 @@ class SACConfig(PresetConfig):
 
     PRESETS = {
         "paper": {},
-        # Ours (provisional, docs/sac.md): the paper's 750k steps per seed from 8 environments
-        # stepped together, 2 updates of 64-64 networks per vector step (1 per 4 env steps),
-        # LayerNorm critics and 3-step targets. Best of the settings measured so far on a 2-core
-        # CPU; not yet at the paper's RMSE.
-        "fast": {"num_envs": 8, "updates_per_step": 2, "hidden": (64, 64),
+        # Ours (docs/sac.md, row H): the paper's 750k steps per seed from 4 environments
+        # stepped together, 2 updates of 64-64 networks per vector step (1 per 2 env steps),
+        # LayerNorm critics and 3-step targets. The best of the settings measured on a 2-core
+        # CPU (nominal 0.080 over 2 seeds), still short of the paper's 0.0664.
+        "fast": {"num_envs": 4, "updates_per_step": 2, "hidden": (64, 64),
                  "critic_layer_norm": True, "n_step": 3, "learning_starts": 5120,
                  "steps_per_iteration": 500},
         # Minutes on a 2-core CPU: the paper's schedule (one update per step) on a small
