@@ -95,7 +95,7 @@ class SACConfig(PresetConfig):
         # Ours (docs/sac.md, row H): the paper's 750k steps per seed from 4 environments
         # stepped together, 2 updates of 64-64 networks per vector step (1 per 2 env steps),
         # LayerNorm critics and 3-step targets. The best of the settings measured on a 2-core
-        # CPU (nominal 0.080 over 2 seeds), still short of the paper's 0.0664.
+        # CPU (nominal 0.101 +- 0.010 over 5 seeds), still short of the paper's 0.0664.
         "fast": {"num_envs": 4, "updates_per_step": 2, "hidden": (64, 64),
                  "critic_layer_norm": True, "n_step": 3, "learning_starts": 5120,
                  "steps_per_iteration": 500},
