@@ -38,11 +38,9 @@ MEASURED = {
     ("cpu", "tdmpc2", "paper"): Cost(1.49, 120.0, 0.40 * 2000 * 125, "tdmpc2_train, 1 seed"),
     # 2026-12-15, the same CPU under heavy load (load average 8-16): upper bounds.
     ("cpu", "ppo", "fast"): Cost(19_089, 30.0, 3.0, "the paper preset's figure (same settings)"),
-    # 2026-12-21, another SAC training beside it for most of its 74 minutes; 2 seeds (5
-    # vmapped run somewhat faster in aggregate, so the estimate for 5 is high).
-    ("cpu", "sac", "fast"): Cost(341, 110.0, 8.0,
-                                 "run nominal --algos sac --preset fast --seeds 2, beside "
-                                 "another training"),
+    # 2026-12-21, nothing else running: the rate over iterations 37-111 of 744.
+    ("cpu", "sac", "fast"): Cost(519, 110.0, 8.0,
+                                 "run nominal --algos sac --preset fast, 5 seeds"),
     ("cpu", "tdmpc2", "fast"): Cost(120, 170.0, 300.0,
                                     "tdmpc2_train --preset fast, 1 seed, 16k frames"),
     ("cpu", "apg", "fast"): Cost(40_000, 320.0, 3.0, "docs/differentiable.md, 5 seeds"),
