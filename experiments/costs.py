@@ -30,7 +30,8 @@ MEASURED = {
     ("cpu", "ppo", "paper"): Cost(19_089, 30.0, 3.0, "run nominal --preset paper, 5 seeds"),
     ("cpu", "sac", "tiny"): Cost(1_967, 28.0, 6.0, "run nominal --preset tiny, 1 seed"),
     ("cpu", "sac", "quick"): Cost(1_300, 25.0, 2.0, "run paper --preset quick, 2 seeds"),
-    ("cpu", "sac", "paper"): Cost(96, 60.0, 6.0, "benchmarks.train_throughput, 5 seeds"),
+    # 2026-12-21, nothing else running (96 with another job beside it).
+    ("cpu", "sac", "paper"): Cost(140, 60.0, 6.0, "benchmarks.train_throughput, 5 seeds"),
     ("cpu", "tdmpc2", "quick"): Cost(200, 60.0, 16.0, "run paper --preset quick, 1 seed"),
     # One seed measured (benchmarks.tdmpc2_train --preset paper --steps 300: 0.67 s per online
     # step unloaded; tdmpc2_latency: 0.40 s per plan); more seeds, and the evaluation's 5 x 25

@@ -95,8 +95,8 @@ class SACConfig(PresetConfig):
         # Ours (docs/sac.md, row I): the paper's 750k steps per seed from 2 environments
         # stepped together, 2 updates of 64-64 networks per vector step (the paper's one update
         # per env step), LayerNorm critics and 3-step targets. The quickest setting measured on
-        # a 2-core CPU that flies the paper's SAC quality (nominal 0.064 over 2 seeds, the
-        # paper's 0.0664; half the updates, 4 environments, gave 0.101 over 5).
+        # a 2-core CPU that flies the paper's SAC quality (nominal 0.0667 over 5 seeds, the
+        # paper's 0.0664; half the updates, 4 environments, gave 0.101).
         "fast": {"num_envs": 2, "updates_per_step": 2, "hidden": (64, 64),
                  "critic_layer_norm": True, "n_step": 3, "learning_starts": 5120,
                  "steps_per_iteration": 500},
