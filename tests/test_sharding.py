@@ -7,8 +7,8 @@ test to compare.
 In blocks (`BlockPlacement`, ``--block-size``) every block of models runs the same compiled
 program on whatever device it lands, so 4 seeds on 1, 2 and 4 devices, and on two
 `jax.distributed` processes, give the same bits (PPO, SAC and TD-MPC2 `tiny`). Each compiles
-once per device: the whole file took 18 minutes on a loaded 2-core CPU, so these are ``slow``
-too, and the default run checks the placements' helpers.
+once per device: the whole file took 1,212 s unloaded on a 2-core CPU (docs/scaling.md), so
+these are ``slow`` too, and the default run checks the placements' helpers.
 
 Over a mesh (`MeshPlacement`, the default: one SPMD program) a seed's result does not depend
 on padding or on which device trained it as long as each device holds the same number of
