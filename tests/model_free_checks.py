@@ -1,6 +1,7 @@
 """What the PPO and SAC tests check alike, each on its own tiny budget: models trained together in
-one program (seeds and hyperparameters vmapped), the same key giving the same bits, deterministic
-bounded actions, and a saved policy evaluating exactly as before."""
+one program (seeds and hyperparameters vmapped), the same key giving the same bits whatever is
+trained beside it, deterministic bounded actions, and a saved policy evaluating exactly as
+before."""
 
 import chex
 import jax
@@ -61,8 +62,16 @@ def check_frozen_learning_rate(result, moved_by: float):
     assert abs(trained[0] - untrained[0]) > moved_by
 
 
-def check_same_key_same_result(train_all, keys, hypers, result):
-    chex.assert_trees_all_equal(result, jax.device_get(train_all(keys, hypers)), strict=True)
+def check_same_bits_beside_other_partners(train_all, keys, hypers, result):
+    """The same program run again with the second model's key replaced: every other model ends
+    with the same bits (the same key gives the same result, and a model depends on nothing
+    trained beside it), while the second one changes."""
+    other = jax.device_get(train_all(keys.at[1].set(jax.random.PRNGKey(7)), hypers))
+    kept = np.arange(keys.shape[0]) != 1
+    chex.assert_trees_all_equal(jax.tree.map(lambda x: x[kept], result),
+                                jax.tree.map(lambda x: x[kept], other), strict=True)
+    assert not np.allclose(result["metrics"]["episode_return"][1],
+                           other["metrics"]["episode_return"][1], equal_nan=True)
 
 
 def check_deterministic_and_bounded(policy, result):

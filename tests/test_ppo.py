@@ -2,18 +2,15 @@
 smooths and a saved policy evaluates as before (the experiments command that trains it:
 tests/test_experiments_cli.py)."""
 
-import chex
-import jax
 import numpy as np
 
 from model_free_checks import (check_api_boundaries_fail_clearly, check_deterministic_and_bounded,
                                check_frozen_learning_rate, check_improves,
-                               check_same_key_same_result,
+                               check_same_bits_beside_other_partners,
                                check_saved_policy_evaluates_identically, final, models,
                                module_fixtures)
 from x8jax import make_params
 from x8jax.agents import ppo
-from x8jax.agents.common import run_training
 
 # A short no-wind task: 4 s episodes, 82k steps per model.
 TASK = make_params("nominal", max_steps=400)
@@ -47,29 +44,8 @@ def test_caps_lowers_the_actuation_fluctuation(together):
     assert np.all(final(together, "caps_loss")[2:4] < final(together, "caps_loss")[0:2])
 
 
-def test_same_key_same_result(trained):
-    check_same_key_same_result(trained[0], KEYS, HYPERS, trained[1])
-
-
-def test_a_seed_trained_alone_matches_it_trained_with_others(trainer, together):
-    """The host loop (chunked, with progress) on one model against the vmapped single program:
-    the same random streams and updates. Two compilations round differently (~1e-7), which
-    training amplifies, so the early iterations agree tightly and the end result closely.
-    Any chunking gives bit-identical results. How fast the rounding grows depends on the CPU:
-    on an AMD EPYC one metric already differed by 1.3 % at the fifth iteration (2026-12-20), so
-    the tight check covers the first three."""
-    lines = []
-    alone, timing = run_training(trainer, KEYS[:1], jax.tree.map(lambda x: x[:1], HYPERS),
-                                 progress=lines.append, chunk=7)
-    assert lines and "env-steps/s" in lines[-1] and timing["env_steps_per_model"] == 81920
-    for name in ("v_loss", "entropy", "approx_kl", "reward_scale"):
-        np.testing.assert_allclose(np.asarray(alone["metrics"][name])[0, :3],
-                                   together["metrics"][name][0, :3], rtol=1e-3)
-    np.testing.assert_allclose(final(alone, "eval_rmse")[0], final(together, "eval_rmse")[0],
-                               rtol=0.2)
-    rechunked, _ = run_training(trainer, KEYS[:1], jax.tree.map(lambda x: x[:1], HYPERS),
-                                progress=None, chunk=40)
-    chex.assert_trees_all_equal(alone, rechunked, strict=True)
+def test_same_key_same_bits_whatever_is_trained_beside_it(trained):
+    check_same_bits_beside_other_partners(trained[0], KEYS, HYPERS, trained[1])
 
 
 def test_policy_is_deterministic_and_clipped(together):

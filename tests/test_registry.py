@@ -1,6 +1,7 @@
 """The agent contract: an algorithm defined in this file alone, registered, runs through the
-sweep CLI, is saved and loaded as a policy, and resumes an interrupted training with the same
-bits; the built-in algorithms are found and described by the registry."""
+sweep CLI, is saved and loaded as a policy, resumes an interrupted training with the same bits
+and trains alike from the host loop and as one program; the built-in algorithms are found and
+described by the registry."""
 
 import dataclasses
 import json
@@ -14,7 +15,7 @@ from flax import struct
 from experiments.__main__ import main
 from x8jax import AttitudeEnv, make_params
 from x8jax.agents import checkpoint, registry
-from x8jax.agents.common import PresetConfig, Trainer, run_training
+from x8jax.agents.common import PresetConfig, Trainer, run_training, train_from
 from x8jax.policies import Policy, no_state
 
 ENV = AttitudeEnv()
@@ -128,6 +129,24 @@ def test_a_new_algorithm_resumes_with_the_same_bits(constant, tmp_path):
     for a, b in zip(jax.tree.leaves(reference), jax.tree.leaves(resumed)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert not np.allclose(np.asarray(resumed["policy_params"]["action"]), 0.0)  # it moved
+
+
+def test_the_host_loop_trains_what_the_single_program_trains(constant):
+    """`run_training` (vmapped init, chunked loop) against ``jit(vmap(train_from(trainer)))``,
+    the one program a notebook compiles, for two models and for one alone: equal up to the
+    float rounding of separate compilations. (Each algorithm's own tests check that a model's
+    bits do not depend on what is trained beside it in one program.)"""
+    trainer = constant.make_trainer(constant.config("tiny"), make_params("nominal"))
+    keys = jnp.stack([jax.random.PRNGKey(1), jax.random.PRNGKey(2)])
+    single = jax.device_get(jax.jit(jax.vmap(train_from(trainer)))(keys))
+    hosted, timing = run_training(trainer, keys, progress=None, chunk=3)
+    alone, _ = run_training(trainer, keys[:1], progress=None, chunk=3)
+    assert timing["env_steps_per_model"] == 4 * 50
+    for got in (hosted, jax.tree.map(lambda x, y: np.concatenate([x, y[1:]]), alone, single)):
+        for a, b in zip(jax.tree.leaves(single), jax.tree.leaves(got), strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    actions = single["policy_params"]["action"]
+    assert not np.allclose(actions, 0.0) and not np.allclose(actions[0], actions[1])
 
 
 def test_registry_describes_the_built_in_algorithms():

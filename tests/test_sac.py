@@ -11,13 +11,12 @@ import pytest
 
 from model_free_checks import (check_api_boundaries_fail_clearly, check_deterministic_and_bounded,
                                check_frozen_learning_rate, check_improves,
-                               check_same_key_same_result,
+                               check_same_bits_beside_other_partners,
                                check_saved_policy_evaluates_identically, final, models,
                                module_fixtures)
 from x8jax import AttitudeEnv, fixed_target, make_params, targets_rad
 from x8jax.env import scale_obs
 from x8jax.agents import sac
-from x8jax.agents.common import run_training
 from x8jax.params import DEG
 
 # A short no-wind task: 4 s episodes, targets of the easy class, 10k steps per model.
@@ -72,19 +71,8 @@ def test_caps_lowers_the_actuation_fluctuation(together):
     assert np.all(final(together, "caps_loss")[2:4] < 0.1 * final(together, "caps_loss")[0:2])
 
 
-def test_same_key_same_result(trained):
-    check_same_key_same_result(trained[0], KEYS, HYPERS, trained[1])
-
-
-def test_a_seed_trained_alone_matches_it_trained_with_others(trainer, together):
-    """Host loop with one model against the vmapped single program: equal up to the float
-    rounding of two compilations, which SAC amplifies fast; so the first iterations agree."""
-    alone, timing = run_training(trainer, KEYS[:1], jax.tree.map(lambda x: x[:1], HYPERS),
-                                 progress=None, chunk=3)
-    assert timing["env_steps_per_model"] == 10_000
-    for name in ("q_loss", "q_mean", "alpha", "reward_scale"):
-        np.testing.assert_allclose(np.asarray(alone["metrics"][name])[0, :2],
-                                   together["metrics"][name][0, :2], rtol=1e-3)
+def test_same_key_same_bits_whatever_is_trained_beside_it(trained):
+    check_same_bits_beside_other_partners(trained[0], KEYS, HYPERS, trained[1])
 
 
 def test_policy_is_deterministic_and_bounded(together):
