@@ -1,6 +1,6 @@
 """PPO with memory (ours): the history buffer and the GRU reset at episode starts, the GRU's
-training pass re-runs exactly what acting computed, a seed trained alone equals it trained
-beside others, and the memory policies save, load and fly."""
+training pass re-runs exactly what acting computed, a GRU seed depends on nothing trained beside
+it, and the memory policies save, load and fly."""
 
 import chex
 import jax
@@ -11,7 +11,7 @@ import pytest
 from model_free_checks import check_saved_policy_evaluates_identically
 from x8jax import make_params
 from x8jax.agents import ppo, registry
-from x8jax.agents.common import run_training, train_from
+from x8jax.agents.common import run_training
 from x8jax.agents.memory import gru_sequence, init_gru, push_history
 
 # Episodes of 40 steps, so every 64-step rollout crosses episode starts.
@@ -85,20 +85,19 @@ def test_gru_training_pass_recomputes_what_acting_computed():
     assert abs(float(info["approx_kl"])) < 1e-6
 
 
-def test_a_gru_seed_trained_alone_matches_it_trained_with_others():
+def test_a_gru_seed_depends_on_nothing_trained_beside_it():
     """The history's buffers are per environment like the observations (the rollout test), so
-    the MLP's alone-or-together test covers it; the GRU adds the stored states and sequences."""
+    the MLP's partner test covers it; the GRU adds the stored states and sequences. Seed 1
+    trained beside seed 2164 and beside another seed, in other chunks, ends with the same bits;
+    the partner itself changes."""
     trainer = ppo.make_trainer(GRU, TASK)
-    together = jax.device_get(jax.jit(jax.vmap(train_from(trainer)))(KEYS))
-    alone, _ = run_training(trainer, KEYS[:1], progress=None, chunk=4)
-    for name in ("v_loss", "entropy", "approx_kl"):
-        np.testing.assert_allclose(np.asarray(alone["metrics"][name])[0, :3],
-                                   together["metrics"][name][0, :3], rtol=1e-3)
-    np.testing.assert_allclose(np.asarray(alone["metrics"]["eval_rmse"])[0, -1],
-                               together["metrics"]["eval_rmse"][0, -1], rtol=0.05)
+    together, _ = run_training(trainer, KEYS, progress=None, chunk=4)
+    other_keys = KEYS.at[1].set(jax.random.PRNGKey(7))
+    beside_another, _ = run_training(trainer, other_keys, progress=None, chunk=6)
+    first = lambda tree: jax.tree.map(lambda x: x[0], tree)
+    chex.assert_trees_all_equal(first(together), first(beside_another), strict=True)
+    assert not np.allclose(together["metrics"]["v_loss"][1], beside_another["metrics"]["v_loss"][1])
     assert not np.allclose(together["metrics"]["v_loss"][0], together["metrics"]["v_loss"][1])
-    rechunked, _ = run_training(trainer, KEYS[:1], progress=None, chunk=6)
-    chex.assert_trees_all_equal(alone, rechunked, strict=True)
 
 
 def test_memory_variants_are_registered_beside_the_papers():
