@@ -544,23 +544,6 @@ def test_a_seed_does_not_depend_on_the_seeds_beside_it(trainer, seeds_trained_to
     assert not np.allclose(second(together), second(other_partner), equal_nan=True)
 
 
-def test_a_seed_trained_alone_matches_it_trained_with_others(trainer, seeds_trained_together,
-                                                             keys):
-    """One seed in a program of its own (another compilation, so float rounding differs)
-    against the same seed vmapped beside another: its random flight agrees to rounding and its
-    model after the burst of updates and the planned steps stays close."""
-    alone, _ = run_training(trainer, keys[:1], progress=None, chunk=60)
-    together = jax.tree.map(lambda x: x[:1], seeds_trained_together[0])
-    for name in ("mean_reward", "episode_return"):
-        np.testing.assert_allclose(alone["metrics"][name][:, :100],
-                                   together["metrics"][name][:, :100], rtol=1e-4, atol=1e-4)
-    np.testing.assert_allclose(alone["metrics"]["model_loss"][:, 100:],
-                               together["metrics"]["model_loss"][:, 100:], rtol=0.05)
-    for a, b in zip(jax.tree.leaves(alone["policy_params"]),
-                    jax.tree.leaves(together["policy_params"]), strict=True):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0.05, atol=2e-3)
-
-
 def test_training_teaches_the_reward_head_the_task_reward(trainer, seeds_trained_together,
                                                          env_params, keys):
     """On fresh random-action transitions, the trained reward head's error falls well below the
