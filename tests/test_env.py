@@ -1,3 +1,4 @@
+import functools
 import os
 import subprocess
 import sys
@@ -15,8 +16,10 @@ from x8jax.scenarios import AVP_CLIPS, fixed_target
 ENV = AttitudeEnv()
 
 
+@functools.partial(jax.jit, static_argnums=(2, 3))
 def random_rollout(params, key, n_envs, n_steps):
-    """Random actions through the auto-resetting step, vmapped; returns stacked outputs."""
+    """Random actions through the auto-resetting step, vmapped; returns stacked outputs. One
+    compilation serves every call with the same sizes and kind of parameters."""
     def run(key):
         k0, k1 = jax.random.split(key)
         obs, state = ENV.reset(k0, params)
@@ -29,7 +32,7 @@ def random_rollout(params, key, n_envs, n_steps):
 
         return jax.lax.scan(one, state, jax.random.split(k1, n_steps))[1]
 
-    return jax.jit(jax.vmap(run))(jax.random.split(key, n_envs))
+    return jax.vmap(run)(jax.random.split(key, n_envs))
 
 
 def test_reset_observation_layout():
