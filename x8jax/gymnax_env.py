@@ -24,7 +24,6 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import struct
 
 from x8jax.env import ACTION_SIZE, OBS_NAMES, OBS_SIZE, AttitudeEnv, EnvParams, EnvState
 from x8jax.scenarios import make_params
