@@ -34,19 +34,20 @@ def stop_after(calls: int):
     return progress
 
 
-@pytest.mark.parametrize("block_size", [None, 1])
-def test_training_resumes_from_its_last_chunk_with_the_same_bits(tmp_path, block_size):
-    """Over the mesh and in blocks of one model (`sharding.BlockPlacement`)."""
+def test_training_resumes_from_its_last_chunk_with_the_same_bits(tmp_path):
+    """PPO in blocks of one model (`sharding.BlockPlacement`); over the default mesh:
+    tests/test_registry.py (the constant algorithm, cheap to compile) and TD-MPC2's
+    mid-burst resume in tests/test_tdmpc2.py."""
     trainer = ppo.make_trainer(ppo.PPOConfig.preset("tiny"), make_params("nominal", max_steps=300))
-    reference, _ = run_training(trainer, KEYS, progress=None, chunk=2, block_size=block_size)
+    reference, _ = run_training(trainer, KEYS, progress=None, chunk=2, block_size=1)
     path = str(tmp_path / "training.npz")
     with pytest.raises(Interrupted):
         run_training(trainer, KEYS, progress=stop_after(2), print_every_s=0.0, chunk=2,
-                     checkpoint=path, block_size=block_size)
+                     checkpoint=path, block_size=1)
     with np.load(path) as saved:  # two chunks of two iterations were saved
         assert json.loads(saved["position"].tobytes()) == {"next_iteration": 4}
     resumed, timing = run_training(trainer, KEYS, progress=None, chunk=3, checkpoint=path,
-                                   block_size=block_size)
+                                   block_size=1)
     assert timing["resumed_from"] == 4
     for a, b in zip(jax.tree.leaves(reference), jax.tree.leaves(resumed)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
