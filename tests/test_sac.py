@@ -172,9 +172,11 @@ def test_obs_scaling_stores_scaled_observations_and_flies_them():
     stepped = {}
     for scaling in (False, True):
         config = dataclasses.replace(PARALLEL, n_step=1, obs_scaling=scaling)
-        start = sac.initial_state(config, AttitudeEnv(), task, config.hyper, *keys[:3])
-        stepped[scaling] = jax.jit(lambda s, k: sac.env_step(AttitudeEnv(), task, config, s, k,
-                                                             uniform=True)[:2])(start, keys[3])
+
+        def first_step(keys):  # one program: eager, the initial state compiles op by op
+            start = sac.initial_state(config, AttitudeEnv(), task, config.hyper, *keys[:3])
+            return sac.env_step(AttitudeEnv(), task, config, start, keys[3], uniform=True)[:2]
+        stepped[scaling] = jax.jit(first_step)(keys)
     (raw, raw_stored), (scaled, stored) = stepped[False], stepped[True]
     assert bool(raw_stored["ended"].all())
     for name in ("obs", "next_obs"):
