@@ -142,8 +142,9 @@ def test_the_host_loop_trains_what_the_single_program_trains(constant):
     hosted, timing = run_training(trainer, keys, progress=None, chunk=3)
     alone, _ = run_training(trainer, keys[:1], progress=None, chunk=3)
     assert timing["env_steps_per_model"] == 4 * 50
-    for got in (hosted, jax.tree.map(lambda x, y: np.concatenate([x, y[1:]]), alone, single)):
-        for a, b in zip(jax.tree.leaves(single), jax.tree.leaves(got), strict=True):
+    first_model = jax.tree.map(lambda x: x[:1], single)
+    for got, want in ((hosted, single), (alone, first_model)):
+        for a, b in zip(jax.tree.leaves(want), jax.tree.leaves(got), strict=True):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
     actions = single["policy_params"]["action"]
     assert not np.allclose(actions, 0.0) and not np.allclose(actions[0], actions[1])
