@@ -8,7 +8,7 @@ In blocks (`BlockPlacement`, ``--block-size``) every block of models runs the sa
 program on whatever device it lands, so 4 seeds on 1, 2 and 4 devices, and on two
 `jax.distributed` processes, give the same bits (PPO, SAC and TD-MPC2 `tiny`). Each compiles
 once per device: the whole file took 1,212 s unloaded on a 2-core CPU (docs/scaling.md), so
-the default run checks PPO's blocks and the placements' helpers, and the rest is ``slow``.
+these are ``slow`` too, and the default run checks the placements' helpers.
 
 Over a mesh (`MeshPlacement`, the default: one SPMD program) a seed's result does not depend
 on padding or on which device trained it as long as each device holds the same number of
@@ -157,10 +157,11 @@ def assert_same_bits_on_1_2_and_4_devices(runs: dict):
     assert_bitwise(runs["4x1b1"], runs["4x4b1"])
 
 
+@pytest.mark.slow
 def test_blocks_give_the_same_bits_on_1_2_and_4_devices(ppo_in_blocks):
     """PPO, 4 seeds in blocks of 1 on 1, 2 and 4 devices: every parameter, metric and
-    untrained evaluation identical. The one identity test in the default run (104 s unloaded on
-    2 cores): it guards the mechanism; SAC's and TD-MPC2's are ``slow``."""
+    untrained evaluation identical (104 s unloaded on 2 cores; the default suite with it took
+    1,007 s and, on a slower hour, 1,281 s, so it stays ``slow``: docs/scaling.md)."""
     assert_same_bits_on_1_2_and_4_devices(ppo_in_blocks)
 
 
