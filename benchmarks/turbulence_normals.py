@@ -15,15 +15,16 @@ import time
 import jax
 
 
-def draw_per_step(impl: str, chunk: int):
-    """The variants: (name, per-environment draw from one key, steps one draw serves, impl)."""
+def variants(chunk: int):
+    """(name, per-environment draw from one key, steps one draw serves, PRNG implementation)."""
     env_draw = lambda key: jax.random.normal(jax.random.split(key)[0], (4,))
-    return [("split, then 4 normals (the env's)", env_draw, 1, impl),
-            ("4 normals, key unsplit", lambda key: jax.random.normal(key, (4,)), 1, impl),
+    return [("split, then 4 normals (the env's)", env_draw, 1, "threefry2x32"),
+            ("4 normals, key unsplit", lambda key: jax.random.normal(key, (4,)), 1,
+             "threefry2x32"),
             (f"{4 * chunk} normals once every {chunk} steps",
-             lambda key: jax.random.normal(key, (4 * chunk,)), chunk, impl)] + [
-        (f"the env's draw, {other}", env_draw, 1, other)
-        for other in ("unsafe_rbg", "rbg") if other != impl]
+             lambda key: jax.random.normal(key, (4 * chunk,)), chunk, "threefry2x32"),
+            ("the env's draw, unsafe_rbg", env_draw, 1, "unsafe_rbg"),
+            ("the env's draw, rbg", env_draw, 1, "rbg")]
 
 
 def ns_per_env_step(draw, every: int, impl: str, batch: int, steps: int, repeats: int) -> float:
@@ -57,7 +58,7 @@ def main(argv=None):
         parser.error(f"--steps ({args.steps}) must be a multiple of --chunk ({args.chunk})")
     print(f"batch {args.batch}, {args.steps} steps, jax {jax.__version__}, "
           f"{jax.devices()[0].platform}")
-    for name, draw, every, impl in draw_per_step("threefry2x32", args.chunk):
+    for name, draw, every, impl in variants(args.chunk):
         ns = ns_per_env_step(draw, every, impl, args.batch, args.steps, args.repeats)
         print(f"{name:>36}: {ns:6.0f} ns per env step")
 
