@@ -3,8 +3,9 @@
 `AttitudeEnv.step` splits each step's key and draws the frame's 4 normals from the first half
 (threefry, the default PRNG). This times that draw alone at a batch of environments, one scan
 of steps, against: the 4 normals from the key unsplit, a chunk of normals drawn once every
-``--chunk`` steps, and the env's draw under JAX's other PRNG implementations. Every variant
-also splits the step's key into one per environment, as training does. Prints ns per env step.
+``--chunk`` steps, and the env's draw under JAX's other PRNG implementations. Every draw
+starts from a key split into one per environment, as training does (the chunked variant splits
+once per chunk, so it saves that too). Prints ns per env step.
 
     python -m benchmarks.turbulence_normals --batch 1024 --steps 1000
 """
