@@ -1,5 +1,5 @@
-"""Env-steps/s of AttitudeEnv.step (auto-reset included: the default ``auto_reset="select"``
-and ``"rows"``) and step_env (no reset) side by side, per scenario and batch size, against a
+"""Env-steps/s of AttitudeEnv.step (auto-reset included: the default ``auto_reset="rows"`` and
+``"select"``) and step_env (no reset) side by side, per scenario and batch size, against a
 bare JSBSim loop measured in the same run.
 
 Usage: ``python -m benchmarks.env_throughput [--batches 1,64,1024,8192] [--steps 2000]
@@ -24,8 +24,8 @@ import jax.numpy as jnp
 from x8jax import AttitudeEnv, make_params
 
 # column -> (AttitudeEnv's auto_reset, the method stepped)
-VARIANTS = {"step": ("select", "step"), "step rows": ("rows", "step"),
-            "step_env": ("select", "step_env")}
+VARIANTS = {"step": ("rows", "step"), "step select": ("select", "step"),
+            "step_env": ("rows", "step_env")}
 
 
 def machine() -> str:
@@ -103,19 +103,19 @@ def main(argv=None) -> None:
         jsbsim = jsbsim_steps_per_second(make_params("nominal").x8, args.jsbsim_steps)
         print(f"JSBSim, one process, no wind: {jsbsim['run_only']:,.0f} run()/s, "
               f"{jsbsim['env_like']:,.0f} env-like steps/s")
-    ratio_head = " | rows / JSBSim run()" if jsbsim else ""
+    ratio_head = " | step / JSBSim run()" if jsbsim else ""
     print(f"{'scenario':>20} | {'batch':>6} | " + " | ".join(f"{v:>12}" for v in VARIANTS)
-          + f" | step / step_env | rows / step_env{ratio_head}   (env-steps/s)")
+          + f" | step / step_env | select / step_env{ratio_head}   (env-steps/s)")
     for batch in batches:
         steps = max(50, min(args.steps, 4_000_000 // batch))
         for name, params in settings.items():
             rates = measure(params, batch, steps, args.repeats)
-            ratio = (f" | {rates['step rows'] / jsbsim['run_only']:>18,.1f}x" if jsbsim
+            ratio = (f" | {rates['step'] / jsbsim['run_only']:>18,.1f}x" if jsbsim
                      else "")
             print(f"{name:>20} | {batch:>6} | " + " | ".join(f"{r:>12,.0f}" for r in
                                                               rates.values())
                   + f" | {rates['step'] / rates['step_env']:>15.2f} | "
-                  f"{rates['step rows'] / rates['step_env']:>15.2f}{ratio}", flush=True)
+                  f"{rates['step select'] / rates['step_env']:>17.2f}{ratio}", flush=True)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Fuzz the environment: random-action steps over every scenario and level, mixes included.
 
 Usage: ``python -m benchmarks.fuzz [--steps 100000000] [--batch 1024] [--max-steps N]
-[--all-switches] [--auto-reset select|rows]``.
+[--all-switches] [--auto-reset rows|select]``.
 Every setting of `SETTINGS` runs ``steps / len(SETTINGS)`` env steps of `AttitudeEnv.step`
 (auto-reset included) with actions uniform in [-1, 1]^2, a new action every step. Settings that
 compile to the same program (the same static switches) run as one vmapped batch;
@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from x8jax import AttitudeEnv, make_params
+from x8jax.env import AUTO_RESETS
 from x8jax.agents.common import stack_trees
 
 SETTINGS = (("nominal", "off"),
@@ -74,7 +75,7 @@ def group_settings(max_steps: int | None, all_switches: bool = False) -> dict:
 
 
 def fuzz(total_steps: int, batch: int = 1024, key=None, max_steps: int | None = None,
-         chunk: int = 2000, all_switches: bool = False, auto_reset: str = "select") -> dict:
+         chunk: int = 2000, all_switches: bool = False, auto_reset: str = "rows") -> dict:
     """``{(scenario, level): {counts..., "worst_rates"}}`` after about ``total_steps`` random
     env steps spread evenly over `SETTINGS` (at least one step per env, rounded up to calls of
     equal length, at most ``chunk`` steps each) of ``AttitudeEnv(auto_reset)``."""
@@ -109,7 +110,8 @@ def main(argv=None) -> None:
                         help="episode length (default: the scenarios' 2000)")
     parser.add_argument("--all-switches", action="store_true",
                         help="one program for all settings (turbulence and gusts switched on)")
-    parser.add_argument("--auto-reset", default="select", help="AttitudeEnv's auto_reset")
+    parser.add_argument("--auto-reset", default="rows", choices=AUTO_RESETS,
+                        help="AttitudeEnv's auto_reset")
     args = parser.parse_args(argv)
     start = time.perf_counter()
     results = fuzz(int(args.steps), args.batch, max_steps=args.max_steps,

@@ -176,11 +176,45 @@ def test_bad_actions_and_settings_are_clear_errors():
             make_params("nominal", **{name: value})
 
 
+def test_derivatives_through_the_rows_auto_reset_equal_those_through_select():
+    """Reverse and forward mode pass `step`'s rows auto-reset (whose while loop reverse mode
+    cannot enter): a finished row's fresh episode is a constant, so the derivatives of the
+    observation and reward with respect to the actions equal select's, on a step where half the
+    rows finish."""
+    params = make_params("turbulence", "light", max_steps=4)
+    keys = jax.random.split(jax.random.PRNGKey(3), 8)
+    weights = jax.random.normal(jax.random.PRNGKey(4), (8, 14))
+    actions = jnp.full((8, 2), 0.2)
+
+    def derivatives(env):
+        _, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+        state = state.replace(time_step=jnp.arange(8, dtype=jnp.int32) % 2 + 2)  # odd rows end
+
+        def objective(actions):
+            obs, _, reward, _, truncated, _ = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
+                keys, state, actions, params)
+            return jnp.sum(weights * obs) + jnp.sum(reward), truncated
+
+        (_, truncated), grad = jax.value_and_grad(objective, has_aux=True)(actions)
+        tangent = jax.jvp(lambda a: objective(a)[0], (actions,), (weights[:, :2],))[1]
+        return truncated, grad, tangent
+
+    truncated, grad_rows, tangent_rows = map(np.asarray, jax.jit(
+        lambda: derivatives(AttitudeEnv("rows")))())
+    _, grad_select, tangent_select = map(np.asarray, jax.jit(
+        lambda: derivatives(AttitudeEnv("select")))())
+    np.testing.assert_array_equal(truncated, np.arange(8) % 2 == 1)
+    assert np.all(np.abs(grad_select[~truncated]) > 0)  # running rows carry a gradient
+    np.testing.assert_allclose(grad_rows, grad_select, rtol=1e-4, atol=1e-6)
+    assert float(tangent_rows) == pytest.approx(float(tangent_select), rel=1e-4)
+
+
 def test_auto_reset_of_the_finished_rows_only_gives_each_row_its_own_reset_at_any_batch():
-    """``auto_reset="rows"`` resets only the rows whose episode ended (unbatched a cond, under
-    vmap the finished rows in blocks); a row of a batch of 64 follows the trajectory it follows
-    alone, and each new episode is ``reset(split(key)[1])``, as the default's select gives."""
-    env, batch, steps = AttitudeEnv("rows"), 64, 24
+    """The default ``auto_reset="rows"`` resets only the rows whose episode ended (unbatched a
+    cond, under vmap the finished rows in blocks); a row of a batch of 64 follows the trajectory
+    it follows alone, and each new episode is ``reset(split(key)[1])``, as ``"select"`` gives."""
+    env, batch, steps = AttitudeEnv(), 64, 24
+    assert env.auto_reset == "rows"
     params = make_params("turbulence_mix", max_steps=7)
     starts = jax.random.split(jax.random.PRNGKey(0), batch)
     step_keys = jax.random.split(jax.random.PRNGKey(1), (steps, batch))

@@ -5,11 +5,13 @@
 `step` resets automatically when an episode ends and keeps the last observation of the finished
 episode in ``info["final_obs"]`` so learners can bootstrap truncated episodes; `step_env` is the
 same step without the reset (the evaluation uses it). The new episode is
-``reset(split(key)[1])``. ``AttitudeEnv(auto_reset="select")`` (the default) computes it for
-every environment on every step and selects it where an episode ended; ``"rows"`` (ours)
-computes it only there (`AttitudeEnv.reset_where`), so a batch costs about what `step_env`
-costs. Both give each row the same episodes, to float rounding: XLA compiles the two programs
-differently, and rounding differences grow along a trajectory and through training.
+``reset(split(key)[1])``. ``AttitudeEnv(auto_reset="rows")`` (the default since x8jax 0.2)
+computes it only for the environments whose episode ended (`AttitudeEnv.reset_where`), so a
+batch costs about what `step_env` costs; ``"select"`` (the default before 0.2) computes it for
+every environment on every step and selects it where an episode ended, at two to three times the
+cost of a batched step, but differentiable. Both give each row the same episodes, to float
+rounding: XLA compiles the two programs differently, and rounding differences grow along a
+trajectory and through training.
 
 Observation (14 values, not normalised): phi, theta [rad]; airspeed [km/h]; p, q, r [rad/s];
 phi_ref - phi, theta_ref - theta [rad]; alpha, beta [rad]; last aileron and elevator command;
@@ -41,7 +43,7 @@ from x8jax.wind import (LEVEL_EXCEEDANCE_ROW, LEVEL_TURBULENCE_W20, GustProfile,
 
 OBS_SIZE = 14
 ACTION_SIZE = 2
-AUTO_RESETS = ("select", "rows")
+AUTO_RESETS = ("rows", "select")
 KMH = 3.6  # km/h per m/s
 TURBULENCE_STARTS = ("stationary", "zero")
 OBS_NAMES = ("phi", "theta", "airspeed_kmh", "p", "q", "r", "err_phi", "err_theta", "alpha",
@@ -259,7 +261,7 @@ class AttitudeEnv:
     obs_size = OBS_SIZE
     action_size = ACTION_SIZE
 
-    def __init__(self, auto_reset: str = "select"):
+    def __init__(self, auto_reset: str = "rows"):
         if auto_reset not in AUTO_RESETS:
             raise ValueError(f"unknown auto_reset {auto_reset!r}; choose one of {AUTO_RESETS}")
         self.auto_reset = auto_reset
@@ -384,13 +386,16 @@ class AttitudeEnv:
     def reset_where(self, done, key, params: EnvParams, obs, state: EnvState):
         """``reset(split(key)[1], params)`` where ``done``, else ``(obs, state)``.
 
-        ``auto_reset="select"`` computes the reset and selects. ``"rows"`` computes it only
-        where needed: a `lax.cond` for one environment and, under `vmap` (a custom batching
-        rule, so not differentiable), the finished rows gathered in blocks of
-        ``max(1, batch // 16)`` and reset in a while loop that runs no block when no episode
-        ended. Each row's reset is the one the row draws alone. The reset key is split off
-        inside, so in ``"rows"`` only the finished rows pay for it (and a step whose own key
-        goes unused, no wind, splits none)."""
+        ``auto_reset="rows"`` computes the reset only where needed: a `lax.cond` for one
+        environment and, under `vmap` (a custom batching rule), the finished rows gathered in
+        blocks of ``max(1, batch // 16)`` and reset in a while loop, inside a `lax.cond` that
+        skips it when no episode ended (an idle while loop costs a batch of one about two
+        steps' time). Each row's reset is the one the row draws alone. The reset key is split
+        off inside, so only the finished rows pay for it (and a step whose own key goes unused,
+        no wind, splits none). Derivatives (forward and reverse) pass through the rows that
+        keep running and treat a fresh episode as a constant. ``"select"`` computes the reset
+        for every row and selects, and also differentiates the fresh episode with respect to
+        ``params``."""
         def fresh_episode(key, params):
             return self.reset(jax.random.split(key)[1], params)
 
@@ -400,11 +405,11 @@ class AttitudeEnv:
                                 (obs, state))
 
         @jax.custom_batching.custom_vmap
-        def select(done, key, params, obs, state):
+        def reset_finished(done, key, params, obs, state):
             return jax.lax.cond(done, lambda: fresh_episode(key, params), lambda: (obs, state))
 
-        @select.def_vmap
-        def select_rows(batch, in_batched, done, key, params, obs, state):
+        @reset_finished.def_vmap
+        def reset_finished_rows(batch, in_batched, done, key, params, obs, state):
             done, key, obs, state = (
                 jax.tree.map(lambda x, b: x if b else jnp.broadcast_to(x, (batch,) + x.shape),
                              tree, batched)
@@ -426,9 +431,26 @@ class AttitudeEnv:
                 return (pending.at[rows].set(False, mode="drop"), put(obs, new_obs),
                         jax.tree.map(put, state, new_state))
 
-            _, obs, state = jax.lax.while_loop(lambda carry: jnp.any(carry[0]), reset_block,
-                                               (done, obs, state))
+            def reset_blocks():
+                return jax.lax.while_loop(lambda carry: jnp.any(carry[0]), reset_block,
+                                          (done, obs, state))[1:]
+
+            obs, state = jax.lax.cond(jnp.any(done), reset_blocks, lambda: (obs, state))
             return (obs, state), jax.tree.map(lambda _: True, (obs, state))
 
-        return select(done, key, params, obs, state)
+        # Reverse mode cannot pass the while loop, so the derivative is given: a finished row's
+        # fresh episode is a constant (as APG's window resets are), a running row passes its
+        # tangent through. The rule is linear in the tangents, so it transposes for `jax.grad`.
+        @jax.custom_jvp
+        def reset_rows(done, key, params, obs, state):
+            return reset_finished(done, key, params, obs, state)
+
+        @reset_rows.defjvp
+        def reset_rows_jvp(primals, tangents):
+            done = primals[0]
+            keep = lambda t: (t if t.dtype == jax.dtypes.float0
+                              else jnp.where(done, jnp.zeros_like(t), t))
+            return reset_rows(*primals), jax.tree.map(keep, tangents[3:])
+
+        return reset_rows(done, key, params, obs, state)
 
