@@ -8,7 +8,7 @@ same step without the reset (the evaluation uses it). The new episode is
 ``reset(split(key)[1])``. ``AttitudeEnv(auto_reset="rows")`` (the default since x8jax 0.2)
 computes it only for the environments whose episode ended (`AttitudeEnv.reset_where`), so a
 batch costs about what `step_env` costs; ``"select"`` (the default before 0.2) computes it for
-every environment on every step and selects it where an episode ended, at two to three times the
+every environment on every step and selects it where an episode ended, at two to four times the
 cost of a batched step, but differentiable. Both give each row the same episodes, to float
 rounding: XLA compiles the two programs differently, and rounding differences grow along a
 trajectory and through training.
