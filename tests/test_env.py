@@ -212,7 +212,8 @@ def test_derivatives_through_the_rows_auto_reset_equal_those_through_select():
 def test_auto_reset_of_the_finished_rows_only_gives_each_row_its_own_reset_at_any_batch():
     """The default ``auto_reset="rows"`` resets only the rows whose episode ended (unbatched a
     cond, under vmap the finished rows in blocks); a row of a batch of 64 follows the trajectory
-    it follows alone, and each new episode is ``reset(split(key)[1])``, as ``"select"`` gives."""
+    it follows alone, and each new episode is ``reset(fold_in(key, 1))``, as ``"select"`` gives.
+    The test draws it as ``reset(split(key)[1])``, the same key under JAX's default threefry."""
     env, batch, steps = AttitudeEnv(), 64, 24
     assert env.auto_reset == "rows"
     params = make_params("turbulence_mix", max_steps=7)

@@ -5,11 +5,12 @@
 `step` resets automatically when an episode ends and keeps the last observation of the finished
 episode in ``info["final_obs"]`` so learners can bootstrap truncated episodes; `step_env` is the
 same step without the reset (the evaluation uses it). The new episode is
-``reset(split(key)[1])``. ``AttitudeEnv(auto_reset="rows")`` (the default since x8jax 0.2)
-computes it only for the environments whose episode ended (`AttitudeEnv.reset_where`), so a
-batch costs about what `step_env` costs; ``"select"`` (the default before 0.2) computes it for
-every environment on every step and selects it where an episode ended, at two to four times the
-cost of a batched step, but differentiable. Both give each row the same episodes, to float
+``reset(fold_in(key, 1))``, which is ``reset(split(key)[1])`` under JAX's default threefry.
+``AttitudeEnv(auto_reset="rows")`` (the default since x8jax 0.2) computes it only for the
+environments whose episode ended (`AttitudeEnv.reset_where`), so a batch costs about what
+`step_env` costs; ``"select"`` (the default before 0.2) computes it for every environment on
+every step and selects it where an episode ended, at two to four times the cost of a batched
+step, but differentiable. Both give each row the same episodes, to float
 rounding: XLA compiles the two programs differently, and rounding differences grow along a
 trajectory and through training.
 
@@ -169,8 +170,11 @@ class EnvState:
     airframe: jnp.ndarray  # (airframes.SIZE,) the episode's airframe factors; ones when off
 
 
-# fold_in(key, d) is split(key, n)[d] under JAX's default (partitionable) threefry: d = 1 would be
-# reset's wind key; no split of the reset key reaches this d.
+# fold_in(key, d) is split(key, n)[d] under JAX's default (partitionable) threefry, in one hash
+# where split(key) takes two. A step's key gives its turbulence noise and, where the episode ends,
+# the fresh episode's reset key.
+STEP_STREAM, RESET_STREAM = 0, 1
+# d = 1 would be reset's wind key; no split of the reset key reaches this d.
 AIRFRAME_STREAM = 0x8A1F
 
 
@@ -374,17 +378,18 @@ class AttitudeEnv:
 
     def step(self, key, state: EnvState, action, params: EnvParams):
         """One step; a finished episode is replaced by a fresh one (``info["final_obs"]``),
-        drawn from the second half of ``split(key)`` (`reset_where`); the first half is the
-        step's (turbulence noise)."""
+        drawn from ``fold_in(key, RESET_STREAM)`` (`reset_where`); the step's turbulence noise
+        from ``fold_in(key, STEP_STREAM)``. Under JAX's default threefry these are
+        ``split(key)[1]`` and ``split(key)[0]``, at half the cost."""
         obs, next_state, reward, terminated, truncated, info = self.step_env(
-            jax.random.split(key)[0], state, action, params)
+            jax.random.fold_in(key, STEP_STREAM), state, action, params)
         reset_obs, next_state = self.reset_where(terminated | truncated, key, params, obs,
                                                  next_state)
         info = {**info, "final_obs": obs}
         return reset_obs, next_state, reward, terminated, truncated, info
 
     def reset_where(self, done, key, params: EnvParams, obs, state: EnvState):
-        """``reset(split(key)[1], params)`` where ``done``, else ``(obs, state)``.
+        """``reset(fold_in(key, RESET_STREAM), params)`` where ``done``, else ``(obs, state)``.
 
         ``auto_reset="rows"`` computes the reset only where needed: a `lax.cond` for one
         environment and, under `vmap` (a custom batching rule), the finished rows gathered in
@@ -397,7 +402,7 @@ class AttitudeEnv:
         for every row and selects, and also differentiates the fresh episode with respect to
         ``params``."""
         def fresh_episode(key, params):
-            return self.reset(jax.random.split(key)[1], params)
+            return self.reset(jax.random.fold_in(key, RESET_STREAM), params)
 
         if self.auto_reset == "select":
             reset_obs, reset_state = fresh_episode(key, params)
