@@ -107,6 +107,28 @@ def test_same_key_same_trajectory_and_different_key_differs():
     assert not np.allclose(a, c)
 
 
+def test_step_draws_its_turbulence_noise_from_the_first_key_of_split():
+    """`step` takes its noise key as ``fold_in(key, 0)``: under JAX's default threefry the key
+    ``split(key)[0]`` gives, which 0.2.0 took, so every turbulent trajectory keeps its bits."""
+    params = make_params("turbulence", "severe")
+    _, start = ENV.reset(jax.random.PRNGKey(0), params)
+    actions = jax.random.uniform(jax.random.PRNGKey(1), (20, 2), minval=-1, maxval=1)
+    step_keys = jax.random.split(jax.random.PRNGKey(2), 20)
+
+    def fly(step):
+        def one(state, inputs):
+            key, action = inputs
+            return step(key, state, action)[1], None
+        return jax.jit(lambda: jax.lax.scan(one, start, (step_keys, actions))[0])()
+
+    stepped = fly(lambda key, state, action: ENV.step(key, state, action, params))
+    by_split = fly(lambda key, state, action: ENV.step_env(jax.random.split(key)[0], state,
+                                                           action, params))
+    assert float(jnp.abs(stepped.sim.wind.turbulence).max()) > 0.1  # the noise moved the filters
+    for a, b in zip(jax.tree.leaves(stepped), jax.tree.leaves(by_split)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-7)
+
+
 def test_vmap_over_environments_equals_single_runs():
     params = make_params("gusts", "light")
     keys = jax.random.split(jax.random.PRNGKey(0), 3)
