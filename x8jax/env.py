@@ -171,10 +171,11 @@ class EnvState:
 
 
 # fold_in(key, d) is split(key, n)[d] under JAX's default (partitionable) threefry, in one hash
-# where split(key) takes two. A step's key gives its turbulence noise and, where the episode ends,
-# the fresh episode's reset key.
+# where split(key) takes two.
+# A step's key: its turbulence noise and, where the episode ends, the fresh episode's reset key.
 STEP_STREAM, RESET_STREAM = 0, 1
-# d = 1 would be reset's wind key; no split of the reset key reaches this d.
+# A reset key's airframe draw: d = 1 would be reset's wind key; no split of the reset key
+# reaches this d.
 AIRFRAME_STREAM = 0x8A1F
 
 
