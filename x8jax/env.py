@@ -10,9 +10,9 @@ same step without the reset (the evaluation uses it). The new episode is
 environments whose episode ended (`AttitudeEnv.reset_where`), so a batch costs about what
 `step_env` costs; ``"select"`` (the default before 0.2) computes it for every environment on
 every step and selects it where an episode ended, at two to four times the cost of a batched
-step, but differentiable. Both give each row the same episodes, to float
-rounding: XLA compiles the two programs differently, and rounding differences grow along a
-trajectory and through training.
+step, but differentiable. Both give each row the same episodes, to float rounding: XLA compiles
+the two programs differently, and rounding differences grow along a trajectory and through
+training.
 
 Observation (14 values, not normalised): phi, theta [rad]; airspeed [km/h]; p, q, r [rad/s];
 phi_ref - phi, theta_ref - theta [rad]; alpha, beta [rad]; last aileron and elevator command;
@@ -381,7 +381,7 @@ class AttitudeEnv:
         """One step; a finished episode is replaced by a fresh one (``info["final_obs"]``),
         drawn from ``fold_in(key, RESET_STREAM)`` (`reset_where`); the step's turbulence noise
         from ``fold_in(key, STEP_STREAM)``. Under JAX's default threefry these are
-        ``split(key)[1]`` and ``split(key)[0]``, at half the cost."""
+        ``split(key)[1]`` and ``split(key)[0]``, in one threefry hash each instead of two."""
         obs, next_state, reward, terminated, truncated, info = self.step_env(
             jax.random.fold_in(key, STEP_STREAM), state, action, params)
         reset_obs, next_state = self.reset_where(terminated | truncated, key, params, obs,
@@ -396,9 +396,9 @@ class AttitudeEnv:
         environment and, under `vmap` (a custom batching rule), the finished rows gathered in
         blocks of ``max(1, batch // 16)`` and reset in a while loop, inside a `lax.cond` that
         skips it when no episode ended (an idle while loop costs a batch of one about two
-        steps' time). Each row's reset is the one the row draws alone. The reset key is split
-        off inside, so only the finished rows pay for it (and a step whose own key goes unused,
-        no wind, splits none). Derivatives (forward and reverse) pass through the rows that
+        steps' time). Each row's reset is the one the row draws alone. The reset key is derived
+        inside, so only the finished rows pay for it (and a step whose noise key goes unused, no
+        wind, derives none). Derivatives (forward and reverse) pass through the rows that
         keep running and treat a fresh episode as a constant. ``"select"`` computes the reset
         for every row and selects, and also differentiates the fresh episode with respect to
         ``params``."""
