@@ -58,3 +58,45 @@ def test_api_boundaries_fail_clearly(trainer, together):
 
 def test_saved_policy_evaluates_identically(together, tmp_path):
     check_saved_policy_evaluates_identically("ppo", ppo.POLICY, CONFIG, together, TASK, tmp_path)
+
+
+def test_gae_bootstraps_a_truncation_from_its_final_or_the_next_episodes_observation():
+    """Three environments over 6 steps: one without an end, one truncated at step 2, one
+    terminated at step 3; each `truncation_bootstrap` rule against a plain loop of its
+    definition (the paper's code's loop for "next_episode")."""
+    steps, envs, gamma, lam = 6, 3, 0.9, 0.8
+    rng = np.random.default_rng(0)
+    done, terminated = np.zeros((steps, envs), bool), np.zeros((steps, envs), bool)
+    done[2, 1] = True
+    done[3, 2] = terminated[3, 2] = True
+    traj = {"reward": rng.normal(size=(steps, envs)), "value": rng.normal(size=(steps, envs)),
+            "final_value": rng.normal(size=(steps, envs)), "done": done,
+            "terminated": terminated}
+    traj = {k: v.astype(np.float32) if v.dtype == np.float64 else v for k, v in traj.items()}
+    last_value = rng.normal(size=envs).astype(np.float32)
+    hyper = ppo.PPOHyper(gamma=gamma, gae_lambda=lam)
+    for rule in ppo.TRUNCATION_BOOTSTRAPS:
+        advantage, returns = ppo.advantages_and_returns(traj, last_value, hyper, rule)
+        expected = np.zeros((steps, envs))
+        for e in range(envs):
+            trace = 0.0
+            for t in reversed(range(steps)):
+                following = traj["value"][t + 1, e] if t + 1 < steps else last_value[e]
+                if rule == "final_obs":
+                    next_value = traj["final_value"][t, e] if done[t, e] else following
+                    stop = done[t, e]
+                else:
+                    next_value, stop = following, terminated[t, e]
+                delta = (traj["reward"][t, e] + gamma * next_value * (1 - terminated[t, e])
+                         - traj["value"][t, e])
+                trace = expected[t, e] = delta + gamma * lam * (1 - stop) * trace
+        np.testing.assert_allclose(advantage, expected, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(returns, expected + traj["value"], rtol=1e-5, atol=1e-6)
+    # The two rules differ at the truncation only: the same where no episode was truncated.
+    final, paper = (np.asarray(ppo.advantages_and_returns(traj, last_value, hyper, rule)[0])
+                    for rule in ppo.TRUNCATION_BOOTSTRAPS)
+    np.testing.assert_allclose(final[:, [0, 2]], paper[:, [0, 2]], rtol=1e-6)
+    assert np.all(np.abs(final[:3, 1] - paper[:3, 1]) > 1e-3)
+    with np.testing.assert_raises_regex(ValueError, "unknown truncation_bootstrap 'reset'.*"
+                                        "'final_obs', 'next_episode'"):
+        ppo.PPOConfig.preset("tiny", truncation_bootstrap="reset")

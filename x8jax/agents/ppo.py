@@ -6,7 +6,10 @@ with a state-independent log-std and **no tanh squashing**: the sample is clippe
 environment, its log-prob is that of the unclipped sample. Separate tanh actor and critic MLPs
 (orthogonal init). Rewards are normalised as gymnasium's ``NormalizeReward``
 (`x8jax.agents.normalization`). Truncated episodes bootstrap from the value of the episode's
-last observation (``info["final_obs"]``); only termination cuts the bootstrap. CAPS adds
+last observation (``info["final_obs"]``); only termination cuts the bootstrap. The paper's code
+did otherwise (``truncation_bootstrap="next_episode"``, opt-in): with gymnasium's same-step
+auto-reset and a GAE cut by termination only, a truncated episode bootstraps from the value of
+the next episode's first observation and its GAE trace runs on into that episode. CAPS adds
 ``caps_lambda * mean((mu(s_t) - mu(s_t+1))^2)`` to the loss, with ``s_t+1 = s_t`` at episode ends.
 AVP is a reward setting of the environment (``env_params.reward_clips``).
 
@@ -50,6 +53,7 @@ from x8jax.agents.normalization import RewardNormalizer
 from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
 from x8jax.policies import Policy, no_state
 
+TRUNCATION_BOOTSTRAPS = ("final_obs", "next_episode")  # see `advantages_and_returns`
 
 @struct.dataclass
 class PPOHyper:
@@ -78,6 +82,10 @@ class PPOConfig(PresetConfig):
     anneal_lr: bool = True
     normalize_reward: bool = True
     return_reset_on_truncation: bool = False  # see x8jax.agents.normalization
+    # What a truncated (time-limit) episode's GAE bootstraps from: "final_obs", its own last
+    # observation (and the trace stops); "next_episode", the paper's code: the next episode's
+    # first observation, the trace running on (module docstring).
+    truncation_bootstrap: str = "final_obs"
     eval_every: int = 10  # updates between periodic evaluations (and after the last)
     eval_targets: int = 4  # per reference set (easy, medium)
     eval_steps: int = 1000
@@ -123,6 +131,9 @@ class PPOConfig(PresetConfig):
                              f"num_envs * num_steps = {self.batch_size} steps")
         if self.memory not in MEMORIES:
             raise ValueError(f"unknown memory {self.memory!r}; choose one of {MEMORIES}")
+        if self.truncation_bootstrap not in TRUNCATION_BOOTSTRAPS:
+            raise ValueError(f"unknown truncation_bootstrap {self.truncation_bootstrap!r}; "
+                             f"choose one of {TRUNCATION_BOOTSTRAPS}")
         check_positive(self, "history_length", "gru_size", "sequence_length")
         if self.memory == "gru":
             sequences, rest = divmod(self.num_steps, self.sequence_length)
@@ -332,14 +343,21 @@ def ppo_loss(params, batch, hyper: PPOHyper, forward=feedforward):
     return total, info
 
 
-def advantages_and_returns(traj: dict, last_value, hyper: PPOHyper):
-    """GAE over a (T, N) rollout. Where an episode ended, the next value is that of its final
-    observation (a truncation bootstraps), zeroed only on termination; the trace stops there."""
-    next_value = jnp.where(traj["done"], traj["final_value"],
-                           jnp.concatenate([traj["value"][1:], last_value[None]]))
+def advantages_and_returns(traj: dict, last_value, hyper: PPOHyper,
+                           truncation_bootstrap: str = "final_obs"):
+    """GAE over a (T, N) rollout. ``"final_obs"``: where an episode ended, the next value is that
+    of its final observation (a truncation bootstraps), zeroed only on termination, and the trace
+    stops there. ``"next_episode"`` (the paper's code): the next value is always the next step's
+    (after an end, the fresh episode's first observation), and only termination zeroes it and
+    stops the trace."""
+    following = jnp.concatenate([traj["value"][1:], last_value[None]])
+    if truncation_bootstrap == "next_episode":
+        next_value, stops = following, traj["terminated"]
+    else:
+        next_value, stops = jnp.where(traj["done"], traj["final_value"], following), traj["done"]
     not_terminal = 1.0 - traj["terminated"].astype(next_value.dtype)
     delta = traj["reward"] + hyper.gamma * next_value * not_terminal - traj["value"]
-    carry_on = 1.0 - traj["done"].astype(delta.dtype)
+    carry_on = 1.0 - stops.astype(delta.dtype)
 
     def backward(following, x):
         delta_t, carry_t = x
@@ -350,11 +368,20 @@ def advantages_and_returns(traj: dict, last_value, hyper: PPOHyper):
     return adv, adv + traj["value"]
 
 
-def training_batch(params, traj: dict, last_obs, hyper: PPOHyper) -> dict:
+def with_final_value(params, traj: dict, truncation_bootstrap: str) -> dict:
+    """The rollout with its final observations' values, where the GAE bootstraps from them."""
+    if truncation_bootstrap == "next_episode":
+        return traj
+    return {**traj, "final_value": value(params, traj["final_obs"])}
+
+
+def training_batch(params, traj: dict, last_obs, hyper: PPOHyper,
+                   truncation_bootstrap: str = "final_obs") -> dict:
     """A (T, N) rollout as one flat batch: advantages, returns, and CAPS's next observations
     (the observation itself where the episode ended)."""
-    traj = {**traj, "final_value": value(params, traj["final_obs"])}
-    advantage, returns = advantages_and_returns(traj, value(params, last_obs), hyper)
+    traj = with_final_value(params, traj, truncation_bootstrap)
+    advantage, returns = advantages_and_returns(traj, value(params, last_obs), hyper,
+                                                truncation_bootstrap)
     following_obs = jnp.concatenate([traj["obs"][1:], last_obs[None]])
     batch = {"obs": traj["obs"], "action": traj["action"], "log_prob": traj["log_prob"],
              "value": traj["value"], "advantage": advantage, "return": returns,
@@ -362,11 +389,13 @@ def training_batch(params, traj: dict, last_obs, hyper: PPOHyper) -> dict:
     return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), batch)
 
 
-def sequence_batch(params, traj: dict, last_critic_in, hyper: PPOHyper, length: int) -> dict:
+def sequence_batch(params, traj: dict, last_critic_in, hyper: PPOHyper, length: int,
+                   truncation_bootstrap: str = "final_obs") -> dict:
     """A (T, N) GRU rollout as (N * T / length) sequences of ``length`` steps, each with the
     hidden states entering its first step; advantages and returns as `training_batch`'s."""
-    traj = {**traj, "final_value": value(params, traj["final_obs"])}
-    advantage, returns = advantages_and_returns(traj, value(params, last_critic_in), hyper)
+    traj = with_final_value(params, traj, truncation_bootstrap)
+    advantage, returns = advantages_and_returns(traj, value(params, last_critic_in), hyper,
+                                                truncation_bootstrap)
     steps = {"obs": traj["obs"], "start": traj["start"], "action": traj["action"],
              "log_prob": traj["log_prob"], "value": traj["value"], "advantage": advantage,
              "return": returns}
@@ -469,8 +498,9 @@ def make_trainer(config: PPOConfig, env_params: EnvParams, env: AttitudeEnv = At
             env, env_params, config, state, k_rollout)
         last_critic_in = read_memory(config, state.params, memory, obs, episode_start)[2]
         batch = (sequence_batch(state.params, traj, last_critic_in, hyper,
-                                config.sequence_length) if gru
-                 else training_batch(state.params, traj, last_critic_in, hyper))
+                                config.sequence_length, config.truncation_bootstrap) if gru
+                 else training_batch(state.params, traj, last_critic_in, hyper,
+                                     config.truncation_bootstrap))
         learning_rate = hyper.learning_rate * (1.0 - index / num_updates if config.anneal_lr
                                                else 1.0)
         one_epoch = functools.partial(epoch, optimizer(hyper, learning_rate), hyper, forward,
