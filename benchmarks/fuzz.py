@@ -88,7 +88,7 @@ def fuzz(total_steps: int, batch: int = 1024, key=None, max_steps: int | None = 
         names, params = [n for n, _ in group], stack_trees([p for _, p in group])
         key, k_reset = jax.random.split(key)
         reset_keys = jax.random.split(k_reset, (len(names), batch))
-        _, states = jax.vmap(jax.vmap(env.reset, in_axes=(0, None)))(reset_keys, params)
+        _, states = jax.jit(jax.vmap(jax.vmap(env.reset, in_axes=(0, None))))(reset_keys, params)
         totals, worst = np.zeros((len(names), len(COUNTS)), np.int64), np.zeros((len(names), 3))
         run = fuzz_program(env, batch, steps)
         for _ in range(calls):

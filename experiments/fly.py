@@ -19,8 +19,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments import figures
-from x8jax import make_params, rollout_targets, targets_rad
-from x8jax.evaluate import make_evaluate, seed_statistics
+from x8jax import make_params, targets_rad
+from x8jax.evaluate import make_evaluate, make_first_seed_rollout, seed_statistics
 
 CSV_COLUMNS = ("time_s", "phi", "theta", "phi_ref", "theta_ref", "aileron", "elevator")
 
@@ -56,9 +56,8 @@ def fly(policy_path, scenario: str = "nominal", level: str = "off", refs: str | 
           f"{metrics['roll_rmse']:.4f}, pitch {metrics['pitch_rmse']:.4f}), fluctuation "
           f"{metrics['fluct']:.5f} rad/step, out of bounds {metrics['n_out_of_bounds']}, "
           f"{metrics['n_seeds']} seed(s)")
-    first_seed = jax.tree.map(lambda x: x[0], params)
-    traj = rollout_targets(policy, first_seed, env_params, targets[:1], jax.random.PRNGKey(key),
-                           2000)
+    traj = make_first_seed_rollout(policy)(params, env_params, targets[:1],
+                                           jax.random.PRNGKey(key))
     attitude, target, surfaces = (np.asarray(getattr(traj, k)[0])
                                   for k in ("attitude", "target", "surfaces"))
     time_s = 0.01 * np.arange(1, attitude.shape[0] + 1)

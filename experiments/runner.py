@@ -26,9 +26,9 @@ from experiments.sweeps import expand
 from experiments import figures
 from experiments.tables import (CSV_KEYS, robustness_tables, set_text, write_csv,
                                write_markdown, write_report)
-from x8jax import evaluate_policy, make_params, rollout_targets, targets_rad
+from x8jax import evaluate_policy, make_params, targets_rad
 from x8jax.agents import sharding
-from x8jax.evaluate import seed_statistics
+from x8jax.evaluate import make_first_seed_rollout, seed_statistics
 
 RECORD_KEY = ("controller", "variant", "train_scenario", "preset", "config_id", "scenario",
               "level", "refs", "n_seeds_requested", "n_key_sets")
@@ -124,15 +124,14 @@ def save_trajectories(out_dir, run, policy, params_batch, eval_key) -> None:
     """Seed 0 flying the first target of each chosen setting, as .npz, then its figure."""
     folder = os.path.join(out_dir, "trajectories")
     os.makedirs(folder, exist_ok=True)
-    first_seed = jax.tree.map(lambda x: x[0], params_batch)
+    fly = make_first_seed_rollout(policy, 2000)
     for e in trajectory_settings(run):
         name = f"{run.controller}_{run.variant}_{e.scenario}_{e.level}_{e.refs}_0"
         path = os.path.join(folder, name + ".npz")
         if os.path.exists(path):
             continue
-        traj = rollout_targets(policy, first_seed, make_params(e.scenario, e.level),
-                               jnp.asarray(targets_rad(e.refs)[:1]),
-                               jax.random.PRNGKey(eval_key), 2000)
+        traj = fly(params_batch, make_params(e.scenario, e.level),
+                   jnp.asarray(targets_rad(e.refs)[:1]), jax.random.PRNGKey(eval_key))
         data = {k: np.asarray(getattr(traj, k)[0]) for k in ("attitude", "target", "surfaces")}
         data["time_s"] = 0.01 * np.arange(1, data["attitude"].shape[0] + 1)
         np.savez(path, **data)

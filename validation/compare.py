@@ -178,7 +178,7 @@ def stationary_starts(plan, p: X8Params, key, episodes: int) -> np.ndarray:
     """(episodes, 6) filter states drawn as `AttitudeEnv.reset` draws a stationary start."""
     params = ENV.replace(x8=p, turbulence=True)
     draw = lambda k: AttitudeEnv().initial_turbulence(k, plan.wind_config(), params)
-    return np.asarray(jax.vmap(draw)(jax.random.split(key, episodes)))
+    return np.asarray(jax.jit(jax.vmap(draw))(jax.random.split(key, episodes)))
 
 
 def level_flight(s: Scenario) -> Scenario:

@@ -126,6 +126,19 @@ def make_evaluate(policy: Policy, num_steps: int = 2000):
     return jax.jit(jax.vmap(per_seed, in_axes=(0, None, None, None)))
 
 
+@functools.lru_cache(maxsize=None)
+def make_first_seed_rollout(policy: Policy, num_steps: int = 2000):
+    """A jitted ``rollout(policy_params_batch, env_params, targets, key) -> Trajectory``: the
+    first seed of the batch flying each of ``targets``, as `rollout_targets` (the figures'
+    trajectories). One program, cached per policy: flown eagerly, the reset alone compiled
+    about 40 programs of one operation each."""
+    def first_seed(policy_params_batch, env_params, targets, key):
+        params = jax.tree.map(lambda x: x[0], policy_params_batch)
+        return rollout_targets(policy, params, env_params, targets, key, num_steps)
+
+    return jax.jit(first_seed)
+
+
 def seed_statistics(per_seed: dict) -> dict:
     """Mean over seeds, the standard error of the mean (ddof 1; None for a single seed) and the
     per-seed values of the two headline metrics."""
