@@ -25,7 +25,7 @@ def leaves_equal(a, b) -> bool:
 
 def test_draws_stay_within_their_bounds_and_cover_both_sides():
     for scale in (0.5, 1.5):
-        draws = np.asarray(jax.vmap(lambda k: airframes.draw_factors(k, scale))(
+        draws = np.asarray(jax.jit(jax.vmap(lambda k: airframes.draw_factors(k, scale)))(
             jax.random.split(jax.random.PRNGKey(0), 2000)))
         low, high = airframes.factor_bounds(scale)
         assert draws.shape == (2000, airframes.SIZE) == (2000, len(airframes.RANGES))

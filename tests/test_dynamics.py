@@ -91,7 +91,7 @@ def test_gradient_through_a_step_is_finite(x8):
                                -1, 0.01, simulator.SimSwitches(turbulence=False, gusts=False))
         return s.derivatives.rates_dot[1]
 
-    g = jax.grad(pitch_rate_after)(0.1)
+    g = jax.jit(jax.grad(pitch_rate_after))(0.1)
     assert jnp.isfinite(g) and g < 0.0  # more elevator, more nose-down acceleration
 
 

@@ -132,8 +132,9 @@ def test_step_draws_its_turbulence_noise_from_the_first_key_of_split():
 def test_vmap_over_environments_equals_single_runs():
     params = make_params("gusts", "light")
     keys = jax.random.split(jax.random.PRNGKey(0), 3)
-    batched = jax.vmap(ENV.reset, in_axes=(0, None))(keys, params)[0]
-    single = jnp.stack([ENV.reset(k, params)[0] for k in keys])
+    batched = jax.jit(jax.vmap(ENV.reset, in_axes=(0, None)))(keys, params)[0]
+    reset = jax.jit(ENV.reset)
+    single = jnp.stack([reset(k, params)[0] for k in keys])
     np.testing.assert_allclose(batched, single, rtol=1e-6)
 
 
@@ -262,7 +263,7 @@ def test_auto_reset_of_the_finished_rows_only_gives_each_row_its_own_reset_at_an
     obs, targets, truncated = (np.asarray(x) for x in batched)  # (row, step, ...)
     assert truncated.sum(axis=1).min() >= 3  # every row reset at least three times
     rows, ended = np.nonzero(truncated)
-    resets = jax.vmap(lambda k: ENV.reset(jax.random.split(k)[1], params))(
+    resets = jax.jit(jax.vmap(lambda k: ENV.reset(jax.random.split(k)[1], params)))(
         step_keys[ended, rows])
     np.testing.assert_allclose(targets[rows, ended], resets[1].target, rtol=1e-6)
     np.testing.assert_allclose(obs[rows, ended], resets[0], rtol=1e-6, atol=1e-6)

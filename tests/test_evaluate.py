@@ -29,9 +29,9 @@ def test_num_targets_flies_the_first_targets_of_the_set():
     gains = jax.tree.map(lambda x: jnp.asarray(x)[None], PIDGains())
     params = make_params("nominal")
     m = evaluate_policy(PID, gains, params, "easy", num_targets=2)
-    traj = rollout_targets(PID, PIDGains(), params, jnp.asarray(targets_rad("easy")[:2]),
-                           jax.random.PRNGKey(0), 2000)
-    expected = summarize_episodes(episode_metrics(traj))
+    expected = jax.jit(lambda: summarize_episodes(episode_metrics(rollout_targets(
+        PID, PIDGains(), params, jnp.asarray(targets_rad("easy")[:2]), jax.random.PRNGKey(0),
+        2000))))()
     assert m["rmse"] == pytest.approx(float(expected["rmse"]), rel=1e-5)
     assert m["rmse"] != pytest.approx(evaluate_policy(PID, gains, params, "easy")["rmse"],
                                       rel=1e-3)

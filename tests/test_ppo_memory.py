@@ -124,7 +124,7 @@ def test_memory_settings_are_checked():
 
 
 def test_gru_policy_saves_loads_and_flies_from_a_zero_state(tmp_path):
-    params = jax.vmap(lambda k: ppo.actor_params(GRU, ppo.init_params(k, GRU)))(KEYS)
+    params = jax.jit(jax.vmap(lambda k: ppo.actor_params(GRU, ppo.init_params(k, GRU))))(KEYS)
     policy = ppo.policy_for(GRU)
     np.testing.assert_array_equal(policy.init(None), np.zeros(GRU.gru_size))
     one = jax.tree.map(lambda x: x[0], params)

@@ -59,7 +59,7 @@ def test_a_saved_tdmpc2_planner_plans_as_before(tmp_path):
     from x8jax.agents import checkpoint
     from x8jax.env import ACTION_SIZE, OBS_SIZE
     config = tdmpc2.TDMPC2Config.preset("tiny")
-    params = jax.vmap(lambda k: tdmpc2.init_params(config, k, OBS_SIZE, ACTION_SIZE))(
+    params = jax.jit(jax.vmap(lambda k: tdmpc2.init_params(config, k, OBS_SIZE, ACTION_SIZE)))(
         jax.random.split(jax.random.PRNGKey(0), 2))
     checkpoint.save_policy(str(tmp_path), "tdmpc2", config, params)
     saved = checkpoint.load_policy(str(tmp_path))
@@ -141,7 +141,7 @@ def test_a_corrupt_saved_policy_names_its_file_and_the_way_out(tmp_path):
     ValueError naming the file and what to do, not a bare decoder error."""
     from x8jax.agents import checkpoint, ppo
     config = ppo.PPOConfig.preset("tiny")
-    params = jax.vmap(lambda k: ppo.init_params(k, config))(
+    params = jax.jit(jax.vmap(lambda k: ppo.init_params(k, config)))(
         jax.random.split(jax.random.PRNGKey(0), 1))
     for broken in ("policy.json", "params.msgpack"):
         folder = tmp_path / broken

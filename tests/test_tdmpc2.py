@@ -53,11 +53,13 @@ def test_two_random_heads_are_distinct_heads_of_the_ensemble():
 
 
 def test_encoder_and_dynamics_end_in_simnorm():
-    params = wm.init_params(TINY, jax.random.PRNGKey(1), OBS_SIZE, ACTION_SIZE)
-    obs = jax.random.normal(jax.random.PRNGKey(2), (3, OBS_SIZE)) * 10
-    z = wm.encode(TINY, params, obs)
-    z_next = wm.next_latent(TINY, params, z, jnp.ones((3, ACTION_SIZE)))
-    for latent in (z, z_next):
+    @jax.jit
+    def latents():
+        params = wm.init_params(TINY, jax.random.PRNGKey(1), OBS_SIZE, ACTION_SIZE)
+        obs = jax.random.normal(jax.random.PRNGKey(2), (3, OBS_SIZE)) * 10
+        z = wm.encode(TINY, params, obs)
+        return z, wm.next_latent(TINY, params, z, jnp.ones((3, ACTION_SIZE)))
+    for latent in latents():
         np.testing.assert_allclose(latent.reshape(3, -1, TINY.simnorm_dim).sum(-1), 1.0,
                                    rtol=1e-5)
 
@@ -363,10 +365,14 @@ def test_replayed_batch_starts_at_o0_then_holds_the_true_next_observations():
                    "reward": i, "next_obs": jnp.repeat(i[:, None] + 0.5, OBS_SIZE, 1),
                    "done": i == 5}
     transitions = jax.tree.map(lambda x: x[:, None], transitions)  # one environment
-    buffer = empty_replay(config, jnp.float32)
-    buffer = buffer.add(jax.tree.map(lambda x: x[:6], transitions))
-    buffer = buffer.add(jax.tree.map(lambda x: x[6:], transitions))
-    batch = sample_batch(buffer, jax.random.PRNGKey(0), config)
+
+    @jax.jit
+    def replayed(transitions):  # one program: eagerly, each operation compiles on its own
+        buffer = empty_replay(config, jnp.float32)
+        buffer = buffer.add(jax.tree.map(lambda x: x[:6], transitions))
+        buffer = buffer.add(jax.tree.map(lambda x: x[6:], transitions))
+        return sample_batch(buffer, jax.random.PRNGKey(0), config)
+    batch = replayed(transitions)
     first = batch.obs[0, :, 0]
     assert batch.obs.shape == (config.horizon + 1, 256, OBS_SIZE)
     assert float(first.min()) >= 3 and float(first.max()) <= 8
@@ -570,15 +576,15 @@ def test_training_teaches_the_reward_head_the_task_reward(trainer, seeds_trained
 
     obs, action, reward = jax.jit(transitions)(jax.random.PRNGKey(7))
 
-    def reward_error(params):
+    @jax.jit
+    @jax.vmap
+    def reward_error(params):  # per seed
         z = wm.encode(TRAIN_CONFIG, params, obs)
         predicted = wm.two_hot_inv(TRAIN_CONFIG, wm.reward_logits(params, z, action))
-        return float(jnp.mean(jnp.abs(predicted - reward)))
+        return jnp.mean(jnp.abs(predicted - reward))
 
     untrained = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(
         keys[:2], trainer.default_hyper)[0].params
-    for i in range(2):
-        before = reward_error(jax.tree.map(lambda x: x[i], untrained))
-        after = reward_error(jax.tree.map(lambda x: x[i], trained))
-        np.testing.assert_allclose(before, float(jnp.mean(jnp.abs(reward))), rtol=1e-5)
-        assert after < 0.6 * before, (before, after)  # measured 0.54 and 0.29 of it
+    before, after = np.asarray(reward_error(untrained)), np.asarray(reward_error(trained))
+    np.testing.assert_allclose(before, float(jnp.mean(jnp.abs(reward))), rtol=1e-5)
+    assert np.all(after < 0.6 * before), (before, after)  # measured 0.54 and 0.29 of it

@@ -79,7 +79,7 @@ def test_validation_loop_is_the_environment_step():
             "gusts", "moderate", steady_speed=(np.linalg.norm(steady),) * 2,
             steady_direction=steady, gust_peak=(15.0, 15.0), gust_direction=gust), target)
         gains = PIDGains()
-        traj = rollout(PID, gains, env_params, jax.random.PRNGKey(0), 2000)
+        traj = jax.jit(lambda: rollout(PID, gains, env_params, jax.random.PRNGKey(0), 2000))()
         plan = make_plan(2000, target=target, steady_ned=steady,
                          gust_ned=15.0 * gust / np.linalg.norm(gust), gust_steps=(500, 1500))
         ours = fly_jax(env_params.x8, plan)

@@ -49,7 +49,7 @@ def long_run():
 def stationary_samples(config, key):
     normals = jax.random.normal(key, (N_CHAINS, 6))
     draw = lambda n: stationary_turbulence(n, config, ALTITUDE, AIRSPEED, SPAN, DT)
-    return np.asarray(jax.vmap(draw)(normals), np.float64)
+    return np.asarray(jax.jit(jax.vmap(draw))(normals), np.float64)
 
 
 def test_turbulence_standard_deviations_at_600_m(long_run):
@@ -88,11 +88,11 @@ def test_stationary_state_stays_stationary():
     checked in float64 with the filters' own step applied to the covariance's columns."""
     with jax.enable_x64(True):
         config = milspec(2)
-        f = dryden_filters(config, ALTITUDE, AIRSPEED, SPAN, DT)
-        cov = np.asarray(stationary_covariance(f))
+        cov = np.asarray(jax.jit(lambda: stationary_covariance(
+            dryden_filters(config, ALTITUDE, AIRSPEED, SPAN, DT)))())
         step = lambda xi, n: step_turbulence(xi, n, config, ALTITUDE, AIRSPEED, SPAN, DT)
-        a = np.asarray(jax.jacfwd(step, argnums=0)(jnp.zeros(6), jnp.zeros(4)))
-        b = np.asarray(jax.jacfwd(step, argnums=1)(jnp.zeros(6), jnp.zeros(4)))
+        a, b = (np.asarray(x) for x in jax.jit(jax.jacfwd(step, argnums=(0, 1)))(
+            jnp.zeros(6), jnp.zeros(4)))
         np.testing.assert_allclose(a @ cov @ a.T + b @ b.T, cov, rtol=1e-9, atol=1e-15)
 
 
@@ -109,7 +109,7 @@ def test_env_turbulence_start(start):
     """Episodes start with developed filters (stationary) or at zero, as asked."""
     env = AttitudeEnv()
     params = make_params("turbulence", "severe", turbulence_start=start)
-    reset = jax.vmap(lambda k: env.reset(k, params)[1].sim.wind.turbulence)
+    reset = jax.jit(jax.vmap(lambda k: env.reset(k, params)[1].sim.wind.turbulence))
     xi = np.asarray(reset(jax.random.split(jax.random.PRNGKey(0), 512)))
     if start == "zero":
         np.testing.assert_array_equal(xi, 0.0)
@@ -161,7 +161,7 @@ def test_each_gust_draws_its_own_direction():
     """The two gusts of an episode blow in independent cube-rule directions: across episodes
     the correlation of their components is near zero, and they are never the same vector."""
     env, params = AttitudeEnv(), make_params("gusts", "moderate")
-    config = jax.vmap(lambda k: env.reset(k, params)[1].wind_config)(
+    config = jax.jit(jax.vmap(lambda k: env.reset(k, params)[1].wind_config))(
         jax.random.split(jax.random.PRNGKey(0), 4096))
     first, second = np.asarray(config.gust_ned[:, 0]), np.asarray(config.gust_ned[:, 1])
     np.testing.assert_allclose(np.linalg.norm(first, axis=1), 15.0, rtol=1e-5)
