@@ -54,7 +54,8 @@ def test_gru_state_is_zeroed_where_an_episode_starts():
 
 def test_rollout_marks_starts_and_the_history_holds_its_episode_only():
     state = first_state(HISTORY)
-    _, traj = ppo.rollout(ppo.AttitudeEnv(), TASK, HISTORY, state, jax.random.PRNGKey(3))
+    _, traj = jax.jit(lambda s: ppo.rollout(ppo.AttitudeEnv(), TASK, HISTORY, s,
+                                            jax.random.PRNGKey(3)))(state)
     starts = np.concatenate([np.ones((1, 4), bool), np.asarray(traj["done"][:-1])])
     assert starts[1:].any()  # episodes ended inside the rollout
     stacked = np.asarray(traj["obs"]).reshape(64, 4, 3, 14)
@@ -70,18 +71,23 @@ def test_gru_training_pass_recomputes_what_acting_computed():
     """On the rollout's own parameters the sequences re-run from their stored states give the
     rollout's log-probabilities and values (ratio 1), across episode starts inside them."""
     state = first_state(GRU)
-    (_, obs, _, _, memory, start), traj = ppo.rollout(ppo.AttitudeEnv(), TASK, GRU, state,
-                                                      jax.random.PRNGKey(3))
+
+    @jax.jit
+    def rollout_and_training_pass(state):  # one program: eagerly, each operation compiles alone
+        (_, obs, _, _, memory, start), traj = ppo.rollout(ppo.AttitudeEnv(), TASK, GRU, state,
+                                                          jax.random.PRNGKey(3))
+        last = ppo.read_memory(GRU, state.params, memory, obs, start)[2]
+        batch = ppo.sequence_batch(state.params, traj, last, GRU.hyper, GRU.sequence_length)
+        mean, log_std, values, _ = ppo.recurrent(state.params, batch)
+        _, info = ppo.ppo_loss(state.params, batch, GRU.hyper, ppo.recurrent)
+        return traj, batch, ppo.normal_log_prob(batch["action"], mean, log_std), values, info
+
+    traj, batch, log_prob, values, info = rollout_and_training_pass(state)
     assert np.asarray(traj["start"])[1:].any()
     np.testing.assert_array_equal(np.asarray(traj["start"])[1:], np.asarray(traj["done"])[:-1])
-    last = ppo.read_memory(GRU, state.params, memory, obs, start)[2]
-    batch = ppo.sequence_batch(state.params, traj, last, GRU.hyper, GRU.sequence_length)
     assert batch["obs"].shape == (16, 16, 14) and batch["memory_in"][0].shape == (16, 64)
-    mean, log_std, values, _ = ppo.recurrent(state.params, batch)
-    np.testing.assert_allclose(ppo.normal_log_prob(batch["action"], mean, log_std),
-                               batch["log_prob"], atol=2e-5)
+    np.testing.assert_allclose(log_prob, batch["log_prob"], atol=2e-5)
     np.testing.assert_allclose(values, batch["value"], atol=2e-5)
-    _, info = ppo.ppo_loss(state.params, batch, GRU.hyper, ppo.recurrent)
     assert abs(float(info["approx_kl"])) < 1e-6
 
 
