@@ -54,8 +54,8 @@ def test_training_resumes_from_its_last_chunk_with_the_same_bits(tmp_path):
 
 
 def test_a_saved_tdmpc2_planner_plans_as_before(tmp_path):
-    """The world model (layers in tuples) survives the policy format; the planner loaded from it
-    gives the same actions and mean."""
+    """The world model (layers in tuples) survives the policy format with its tree structure;
+    the planner loaded from it gives the same actions and mean."""
     from x8jax.agents import checkpoint
     from x8jax.env import ACTION_SIZE, OBS_SIZE
     config = tdmpc2.TDMPC2Config.preset("tiny")
@@ -64,6 +64,7 @@ def test_a_saved_tdmpc2_planner_plans_as_before(tmp_path):
     checkpoint.save_policy(str(tmp_path), "tdmpc2", config, params)
     saved = checkpoint.load_policy(str(tmp_path))
     assert saved.config == config
+    assert jax.tree.structure(saved.params) == jax.tree.structure(params)
     obs, key = jnp.linspace(-1.0, 1.0, OBS_SIZE), jax.random.PRNGKey(3)
     act = jax.jit(lambda p: saved.policy.act(jax.tree.map(lambda x: x[1], p),
                                              saved.policy.init(key), obs, key))

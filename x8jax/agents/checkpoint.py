@@ -63,12 +63,22 @@ def save_policy(path: str, algorithm: str, config, params_batch, metadata: dict 
 
 
 def as_lists(tree):
-    """Tuples inside nested dicts and lists as lists: msgpack stores lists but not tuples, and
-    every policy reads a list of layers as it reads a tuple."""
+    """Tuples inside nested dicts and lists as lists: msgpack stores lists but not tuples."""
     if isinstance(tree, dict):
         return {k: as_lists(v) for k, v in tree.items()}
     if isinstance(tree, (list, tuple)):
         return [as_lists(v) for v in tree]
+    return tree
+
+
+def as_tuples(tree):
+    """`as_lists` undone: the trainers build their sequences of layers as tuples (TD-MPC2's),
+    never as lists, so a loaded policy gets the trained one's tree structure, and a program
+    compiled for the trained parameters flies the loaded ones without compiling again."""
+    if isinstance(tree, dict):
+        return {k: as_tuples(v) for k, v in tree.items()}
+    if isinstance(tree, (list, tuple)):
+        return tuple(as_tuples(v) for v in tree)
     return tree
 
 
@@ -92,7 +102,8 @@ def load_policy(path: str) -> SavedPolicy:
     params_path = os.path.join(path, "params.msgpack")
     try:
         with open(params_path, "rb") as f:
-            params = jax.tree.map(jnp.asarray, serialization.msgpack_restore(f.read()))
+            params = jax.tree.map(jnp.asarray,
+                                  as_tuples(serialization.msgpack_restore(f.read())))
     except (OSError, ValueError) as error:
         raise ValueError(f"{params_path} is missing or unreadable ({error}); {way_out}") from error
     return SavedPolicy(algorithm.policy(config), params, config, header["metadata"])
