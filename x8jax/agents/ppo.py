@@ -55,6 +55,7 @@ from x8jax.policies import Policy, no_state
 
 TRUNCATION_BOOTSTRAPS = ("final_obs", "next_episode")  # see `advantages_and_returns`
 
+
 @struct.dataclass
 class PPOHyper:
     """Hyperparameters that may differ between models trained in one program (vmappable)."""
