@@ -124,7 +124,7 @@ def save_trajectories(out_dir, run, policy, params_batch, eval_key) -> None:
     """Seed 0 flying the first target of each chosen setting, as .npz, then its figure."""
     folder = os.path.join(out_dir, "trajectories")
     os.makedirs(folder, exist_ok=True)
-    fly = make_first_seed_rollout(policy, 2000)
+    fly = make_first_seed_rollout(policy)
     for e in trajectory_settings(run):
         name = f"{run.controller}_{run.variant}_{e.scenario}_{e.level}_{e.refs}_0"
         path = os.path.join(folder, name + ".npz")
