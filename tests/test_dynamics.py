@@ -100,3 +100,28 @@ def test_unknown_variant_and_integrator_are_clear_errors(x8):
         x8_params("skywalker")
     with pytest.raises(ValueError, match="rk4"):
         fly(x8, jnp.zeros((2, 2)), integrator="euler")
+
+
+@pytest.mark.parametrize("x64", [False, True])
+def test_interp_clamped_is_jnp_interp_bit_for_bit(x64):
+    """The loop-free table lookup (`aero.interp_clamped`) inside the table, on every break point
+    and past both ends, in float32 and float64, on the C_L and C_D tables and the turbulence
+    exceedance rows."""
+    from x8jax.aero import interp_clamped
+    from x8jax.wind import EXCEEDANCE_ALTITUDES_FT, EXCEEDANCE_SIGMA_FT
+
+    with jax.enable_x64(x64):
+        dtype = jnp.float64 if x64 else jnp.float32
+        p = x8_params()
+        tables = [(p.cl_table[0], p.cl_table[1]), (p.cd_table[0], p.cd_table[1])]
+        tables += [(EXCEEDANCE_ALTITUDES_FT, row) for row in EXCEEDANCE_SIGMA_FT]
+        for xs, ys in tables:
+            xs, ys = jnp.asarray(xs, dtype), jnp.asarray(ys, dtype)
+            span = xs[-1] - xs[0]
+            x = jnp.concatenate([xs, xs[0] - span * jnp.asarray([1.0, 1e-3], dtype),
+                                 xs[-1] + span * jnp.asarray([1e-3, 1.0], dtype),
+                                 jax.random.uniform(jax.random.PRNGKey(0), (500,), dtype,
+                                                    xs[0], xs[-1])])
+            ours = jax.jit(interp_clamped)(x, xs, ys)
+            assert ours.dtype == dtype
+            np.testing.assert_array_equal(np.asarray(ours), np.asarray(jnp.interp(x, xs, ys)))

@@ -32,10 +32,19 @@ def air_data(v_air_body: jnp.ndarray, rho: jnp.ndarray) -> AirData:
     return AirData(airspeed=airspeed, alpha=alpha, beta=beta, density=rho)
 
 
-def interp_clamped(x: jnp.ndarray, table: jnp.ndarray) -> jnp.ndarray:
-    """Linear interpolation in a (2, n) table, clamped at the end points (JSBSim's tables)."""
-    xs, ys = table[0], table[1]
-    return jnp.interp(x, xs, ys)
+def interp_clamped(x: jnp.ndarray, xs: jnp.ndarray, ys: jnp.ndarray) -> jnp.ndarray:
+    """Linear interpolation of ``ys`` over increasing break points ``xs``, clamped at the end
+    points (JSBSim's tables); `jnp.interp`'s arithmetic, bit for bit.
+
+    The segment is found by comparing ``x`` with every break point (``compare_all``): for
+    tables this short that is one fused pass, where `jnp.interp`'s binary search is a while
+    loop, and each loop split the compiled step and cost a batch-1024 step about 10 %.
+    """
+    last = xs.shape[-1] - 1
+    i = jnp.clip(jnp.searchsorted(xs, x, side="right", method="compare_all"), 1, last)
+    x0, y0 = xs[i - 1], ys[i - 1]
+    inside = y0 + (x - x0) / (xs[i] - x0) * (ys[i] - y0)
+    return jnp.where(x < xs[0], ys[0], jnp.where(x > xs[last], ys[last], inside))
 
 
 def stall_blend(alpha: jnp.ndarray, p: X8Params) -> jnp.ndarray:
@@ -49,8 +58,8 @@ def stall_blend(alpha: jnp.ndarray, p: X8Params) -> jnp.ndarray:
 def lift_drag_pitch_static(alpha: jnp.ndarray, p: X8Params):
     """The alpha-only parts of C_L, C_D and C_m for the chosen aero model."""
     if p.aero_model == "table":
-        cl = interp_clamped(alpha, p.cl_table)
-        cd = interp_clamped(alpha, p.cd_table)
+        cl = interp_clamped(alpha, p.cl_table[0], p.cl_table[1])
+        cd = interp_clamped(alpha, p.cd_table[0], p.cd_table[1])
         cm = p.cm_0 + p.cm_alpha * alpha
         return cl, cd, cm
     sigma = stall_blend(alpha, p)

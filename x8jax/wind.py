@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from x8jax.aero import interp_clamped
 from x8jax.params import FT
 
 LEVELS = ("off", "light", "moderate", "severe")
@@ -135,8 +136,8 @@ def turbulence_scales(altitude, config: WindConfig):
     """Milspec scale lengths [m] and intensities [m/s]: (L_u, L_w, sigma_u, sigma_w)."""
     h = jnp.maximum(altitude / FT, 10.0)
     w20 = config.turbulence_w20 / FT
-    poe = jnp.interp(h, jnp.asarray(EXCEEDANCE_ALTITUDES_FT, h.dtype),
-                     jnp.asarray(EXCEEDANCE_SIGMA_FT, h.dtype)[config.turbulence_row])
+    poe = interp_clamped(h, jnp.asarray(EXCEEDANCE_ALTITUDES_FT, h.dtype),
+                         jnp.asarray(EXCEEDANCE_SIGMA_FT, h.dtype)[config.turbulence_row])
     low_factor = 0.177 + 0.000823 * h
     low = (h / low_factor**1.2, h, 0.1 * w20 / low_factor**0.4, 0.1 * w20)
     blend = (h - 1000.0) / 1000.0
