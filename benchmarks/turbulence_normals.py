@@ -2,11 +2,12 @@
 
 `AttitudeEnv.step` draws the frame's 4 normals from ``fold_in(key, 0)`` of each step's key
 (threefry, the default PRNG; the same key as ``split(key)[0]``, which 0.2.0 took, in one hash
-instead of two). This times that draw alone at a batch of environments, one scan of steps,
-against: 0.2.0's split, the 4 normals from the key unsplit, a chunk of normals drawn once every
-``--chunk`` steps, and the env's draw under JAX's other PRNG implementations. Every draw
-starts from a key split into one per environment, as training does (the chunked variant splits
-once per chunk, so it saves that too). Prints ns per env step.
+instead of two), with `x8jax.env.draw_turbulence_normals`. This times that draw alone at a
+batch of environments, one scan of steps, against: 0.2.0's split, the 4 normals from the key
+unsplit, a chunk of normals drawn once every ``--chunk`` steps, and the env's draw under JAX's
+other PRNG implementations. Every draw starts from a key split into one per environment, as
+training does (the chunked variant splits once per chunk, so it saves that too). Prints ns per
+env step.
 
     python -m benchmarks.turbulence_normals --batch 1024 --steps 1000
 """
@@ -15,11 +16,14 @@ import argparse
 import time
 
 import jax
+import jax.numpy as jnp
+
+from x8jax.env import draw_turbulence_normals
 
 
 def variants(chunk: int):
     """(name, per-environment draw from one key, steps one draw serves, PRNG implementation)."""
-    env_draw = lambda key: jax.random.normal(jax.random.fold_in(key, 0), (4,))
+    env_draw = lambda key: draw_turbulence_normals(jax.random.fold_in(key, 0), jnp.float32)
     return [("fold_in, then 4 normals (the env's)", env_draw, 1, "threefry2x32"),
             ("split, then 4 normals (0.2.0's)",
              lambda key: jax.random.normal(jax.random.split(key)[0], (4,)), 1, "threefry2x32"),

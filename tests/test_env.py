@@ -269,3 +269,13 @@ def test_auto_reset_of_the_finished_rows_only_gives_each_row_its_own_reset_at_an
     np.testing.assert_allclose(obs[rows, ended], resets[0], rtol=1e-6, atol=1e-6)
     with pytest.raises(ValueError, match="unknown auto_reset 'some'.*'rows'"):
         AttitudeEnv("some")
+
+
+def test_turbulence_normals_are_the_keys_standard_normals_bit_for_bit():
+    """`draw_turbulence_normals` only changes how XLA fuses the draw, not what it draws."""
+    from x8jax.env import draw_turbulence_normals
+
+    keys = jax.random.split(jax.random.PRNGKey(3), 64)
+    ours = jax.jit(jax.vmap(lambda k: draw_turbulence_normals(k, jnp.float32)))(keys)
+    plain = jax.jit(jax.vmap(lambda k: jax.random.normal(k, (4,), jnp.float32)))(keys)
+    np.testing.assert_array_equal(np.asarray(ours), np.asarray(plain))

@@ -189,6 +189,22 @@ def draw_airframe(key, params: EnvParams, dtype) -> jnp.ndarray:
                                   params.airframe_scale, dtype)
 
 
+def computed_once(x):
+    """``x``, bit for bit (``x + 0``; a -0 becomes +0), written out once.
+
+    XLA's CPU fusion copies an elementwise producer into each of its consumers. The
+    turbulence normals' inverse-erf polynomial, copied into every fusion that reads the new
+    filter state, made a turbulent step 1.3x slower. A reduction is never copied into its
+    consumers, so ``x`` summed with zeros over a new axis of two is computed once.
+    """
+    return jnp.sum(jnp.stack([x, jnp.zeros_like(x)], axis=-1), axis=-1)
+
+
+def draw_turbulence_normals(key, dtype):
+    """The frame's four turbulence normals (n_u, n_v, n_w, n_p) from ``key``."""
+    return computed_once(jax.random.normal(key, (4,), dtype))
+
+
 def flown_airframe(params: EnvParams, factors) -> X8Params:
     """The X8Params an episode flies: ``params.x8`` itself when the switch is off."""
     return airframes.perturb(params.x8, factors) if params.randomize_airframe else params.x8
@@ -359,7 +375,7 @@ class AttitudeEnv:
         throttle, airspeed_integral = airspeed_throttle(params, state.sim.air.airspeed,
                                                         state.airspeed_integral)
         if normals is None:
-            normals = (jax.random.normal(key, (4,), action.dtype) if params.turbulence
+            normals = (draw_turbulence_normals(key, action.dtype) if params.turbulence
                        else jnp.zeros((4,), action.dtype))
         normals = jnp.asarray(normals, action.dtype)
         sim = simulator.step(flown_airframe(params, state.airframe), state.sim, action, throttle,
