@@ -1,5 +1,6 @@
 """x8jax: the Skywalker X8 attitude-control benchmark of Olivares et al. (ICINCO 2024) in JAX."""
 
+from x8jax import threefry  # noqa: F401  (first: the CPU lowering of every hash below)
 from x8jax.env import AttitudeEnv, EnvParams, EnvState, WindDistribution
 from x8jax.evaluate import evaluate_policy, make_evaluate, rollout, rollout_targets
 from x8jax.params import X8Params, x8_params
