@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from jax.extend.random import threefry_2x32
@@ -20,7 +21,7 @@ KNOWN_ANSWERS = [
 
 @pytest.mark.parametrize("key, count, expected", KNOWN_ANSWERS)
 def test_the_unrolled_hash_gives_the_known_answers(key, count, expected):
-    key, count = np.asarray(key, np.uint32), np.asarray(count, np.uint32)
+    key, count = jnp.asarray(key, jnp.uint32), jnp.asarray(count, jnp.uint32)
     direct = threefry.threefry2x32_unrolled(key[0], key[1], count[0], count[1])
     assert [int(x) for x in direct] == list(expected)
     assert [int(x) for x in jax.jit(threefry_2x32)(key, count)] == list(expected)  # as lowered
