@@ -35,6 +35,12 @@ def test_importing_x8jax_compiles_the_hash_without_a_loop_on_the_cpu():
     assert "stablehlo.while" not in step.lower(jax.random.PRNGKey(1), state).as_text()
 
 
+def test_a_jax_without_the_hook_keeps_its_lowering_with_a_warning(monkeypatch):
+    monkeypatch.setattr(threefry, "threefry2x32_p", None)
+    with pytest.warns(UserWarning, match="rolled threefry lowering"):
+        assert not threefry.use_unrolled_threefry_on_cpu()
+
+
 DRAWS = """
 import json, os, sys
 import jax, numpy as np

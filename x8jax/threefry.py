@@ -14,12 +14,17 @@ The hash is Threefry-2x32 with 20 rounds (Salmon et al., "Parallel random number
 """
 
 import os
+import warnings
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.extend.random import threefry2x32_p
-from jax.interpreters import mlir
+
+try:  # public hooks (jax.extend, jax.interpreters); a JAX without them keeps its lowering
+    from jax.extend.random import threefry2x32_p
+    from jax.interpreters import mlir
+except ImportError:
+    threefry2x32_p = mlir = None
 
 ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
 KEY_PARITY = np.uint32(0x1BD11BDA)
@@ -51,6 +56,10 @@ def use_unrolled_threefry_on_cpu() -> bool:
     ``X8JAX_ROLLED_THREEFRY=1``; returns whether it did. Programs lowered before the call keep
     the loop."""
     if os.environ.get(ROLLED_ENV_VAR, "0") not in ("", "0"):
+        return False
+    if threefry2x32_p is None:
+        warnings.warn(f"jax {jax.__version__} has no jax.extend.random.threefry2x32_p: x8jax "
+                      "keeps JAX's rolled threefry lowering (slower on the CPU, same bits)")
         return False
     lowering = mlir.lower_fun(
         lambda k0, k1, c0, c1: threefry2x32_unrolled(*jnp.broadcast_arrays(k0, k1, c0, c1)),
