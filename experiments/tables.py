@@ -281,9 +281,9 @@ PRESET_NOTES = {
              "agents are far from converged, so compare trends, not values, with the paper.",
     "tiny": "**Smoke run**: budgets of seconds; the numbers mean nothing.",
     "fast": "**Ours, not the paper's settings**: each agent at its fast setting (SAC: many "
-            "environments per update, smaller networks, LayerNorm critics, n-step targets; "
-            "TD-MPC2: see docs/tdmpc2.md; PPO: the paper's), the paper's 750k environment "
-            "steps per seed where the setting keeps them (docs/sac.md).",
+            "environments per update, smaller networks and batches, LayerNorm critics, n-step "
+            "targets; TD-MPC2: see docs/tdmpc2.md; PPO: the paper's), the paper's 750k "
+            "environment steps per seed where the setting keeps them (docs/sac.md).",
 }
 
 
