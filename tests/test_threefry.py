@@ -60,9 +60,7 @@ def draws():
         return jax.lax.scan(one, state, jax.random.split(key, 50))[1]
 
     fns = {"bits": lambda: jax.random.bits(key, (1000,)),
-           "split": lambda: jax.random.key_data(jax.random.split(key, 7))
-                    if jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key)
-                    else jax.random.split(key, 7),
+           "split": lambda: jax.random.split(key, 7),  # raw uint32 keys (PRNGKey)
            "normal": lambda: jax.random.normal(key, (257,)),
            "flight": lambda: jax.vmap(fly)(jax.random.split(key, 4))}
     out = {name: np.asarray(jax.jit(fn)()).tobytes().hex() for name, fn in fns.items()}

@@ -195,8 +195,8 @@ def computed_once(x):
     XLA's CPU fusion copies an elementwise producer into each of its consumers. The
     turbulence normals' inverse-erf polynomial, copied into every fusion that reads the new
     filter state, made a turbulent step 1.3x slower, and 5x once the hash they come from was
-    written out too (`x8jax.threefry`). A reduction is never copied into its
-    consumers, so ``x`` summed with zeros over a new axis of two is computed once.
+    written out too (`x8jax.threefry`). A reduction is never copied into its consumers, so
+    ``x`` summed with zeros over a new axis of two is computed once.
     """
     return jnp.sum(jnp.stack([x, jnp.zeros_like(x)], axis=-1), axis=-1)
 

@@ -95,8 +95,8 @@ class SACConfig(PresetConfig):
         # Ours (docs/sac.md, row J): the paper's 750k steps per seed from 2 environments
         # stepped together, 2 updates per vector step (the paper's one update per env step) of
         # 32-32 networks on batches of 64, LayerNorm critics and 3-step targets. The quickest
-        # setting measured on a 2-core CPU that flies the paper's SAC quality (5 seeds in 20
-        # min: nominal 0.0733 +- 0.0087, the paper's 0.0664; half the updates gave 0.101).
+        # setting measured on a 2-core CPU that flies the paper's SAC quality (5 seeds in
+        # 1,211 s: nominal 0.0733 +- 0.0087, the paper's 0.0664; half the updates gave 0.101).
         "fast": {"num_envs": 2, "updates_per_step": 2, "hidden": (32, 32), "batch_size": 64,
                  "critic_layer_norm": True, "n_step": 3, "learning_starts": 5120,
                  "steps_per_iteration": 500},
