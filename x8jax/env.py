@@ -76,8 +76,8 @@ class WindDistribution:
 
 @struct.dataclass
 class EnvParams:
-    x8: X8Params = X8Params()
-    wind: WindDistribution = WindDistribution()
+    x8: X8Params = struct.field(default_factory=X8Params)
+    wind: WindDistribution = struct.field(default_factory=WindDistribution)
     dt: float = 0.01
     max_steps: int = 2000
     # Targets (phi_ref, theta_ref) ~ U(target_low, target_high) per episode [rad].
