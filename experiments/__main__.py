@@ -3,9 +3,10 @@
 
 ``run`` takes ``--set KEY=VALUE`` (repeatable) to override one field of the trained algorithms'
 preset configs (``ALGO.KEY=VALUE`` for one algorithm), ``--devices N`` to split each training's
-models over N local devices, ``--block-size B`` to train them in blocks of B (the same bits on
-any device count), and ``--coordinator HOST:PORT --num-processes P --process-id I`` to train
-across hosts with `jax.distributed` (docs/scaling.md).
+models over N local devices (``--cpu-devices N``: the CPU split into N devices, by default one
+per core), ``--block-size B`` to train them in blocks of B (the same bits on any device count),
+and ``--coordinator HOST:PORT --num-processes P --process-id I`` to train across hosts with
+`jax.distributed` (docs/scaling.md).
 """
 
 from __future__ import annotations
@@ -54,6 +55,10 @@ def main(argv=None) -> int:
                           "--set ppo.learning_rate=1e-3")
     run.add_argument("--devices", type=int, default=None,
                      help="local devices each training's models are split over (default: all)")
+    run.add_argument("--cpu-devices", type=int, default=None,
+                     help="devices JAX's CPU backend is split into, set before JAX starts "
+                          "(default: one per usable core, so the models' blocks train side by "
+                          "side; 1: one device, as before 0.2.4; docs/scaling.md)")
     run.add_argument("--block-size", type=int, default=None,
                      help="train the models in blocks of this many, one program per device, "
                           "for the same bits on any number of devices and hosts (default: one "
@@ -116,13 +121,15 @@ def main(argv=None) -> int:
                              csv_list(args.levels))
             return 0
         if args.command == "list":
+            from x8jax.agents.sharding import use_cpu_cores
+            use_cpu_cores()  # as `run` will: the devices line says what a run splits over
             list_sweeps([args.sweep] if args.sweep else sorted(SWEEPS),
                         [args.preset] if args.preset else list(PRESETS))
             return 0
         if args.preset not in PRESETS:
             raise ValueError(f"unknown preset {args.preset!r}; choose one of {sorted(PRESETS)}")
         start_processes(args.coordinator, args.num_processes, args.process_id, args.devices,
-                        args.block_size)
+                        args.block_size, args.cpu_devices)
         algos, variants = csv_list(args.algos), csv_list(args.variants)
         runs = expand(args.sweep, algos, variants)
         overrides = parse_overrides(args.settings, runs, args.preset)
@@ -214,11 +221,14 @@ def typed_value(item: str, current, text: str):
     return value
 
 
-def start_processes(coordinator, num_processes, process_id, devices, block_size=None) -> None:
-    """Join a `jax.distributed` group when ``coordinator`` is given (before JAX starts its
-    backends), then fix the local devices each training's models are split over and the block
-    size they are trained in."""
+def start_processes(coordinator, num_processes, process_id, devices, block_size=None,
+                    cpu_devices=None) -> None:
+    """Split the CPU into ``cpu_devices`` devices (`sharding.use_cpu_cores`; default one per
+    core) and join a `jax.distributed` group when ``coordinator`` is given (both before JAX
+    starts its backends), then fix the local devices each training's models are split over
+    and the block size they are trained in."""
     from x8jax.agents import sharding
+    sharding.use_cpu_cores(cpu_devices)
     if coordinator is None and (num_processes is not None or process_id is not None):
         raise ValueError("--num-processes and --process-id need --coordinator HOST:PORT")
     if coordinator is not None:

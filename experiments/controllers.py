@@ -210,14 +210,14 @@ def train_agent(controller: Controller, setup: Setup, variant: str, run_dir: str
     label = f"  {controller.name}/{variant}"
     if processes > 1:
         label += f" [process {jax.process_index()}/{processes}]"
-    devices = sharding.describe()
+    block = sharding.process_block(n)
+    devices = sharding.describe(models=block.stop - block.start)  # what run_training gets
     progress(f"{label}: {trainer.total_env_steps:,} env steps x {n} seed(s) in one program, on "
              f"{devices}")
     keys = jnp.stack([jax.random.PRNGKey(s) for s in setup.seeds])
     result, timing = run_training(trainer, sharding.block_of(keys, n), progress=progress,
                                   label=label,
                                   checkpoint=os.path.join(run_dir, progress_file_name()))
-    block = sharding.process_block(n)
     group_rate = timing["env_steps_per_s"] * n / (block.stop - block.start)  # padding excluded
     result = sharding.gather_blocks(result, n)
     metrics = result["metrics"]

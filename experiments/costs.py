@@ -22,6 +22,8 @@ class Cost:
 
 
 # 2-core x86_64 CPU, jax 0.10.2, float32, 2026-12-14 (shared with other jobs: upper bounds).
+# Before 0.2.4 the sweeps trained on one CPU device; on two (the default since, one per core)
+# the rows measured before run 1.25-1.7x as fast (docs/scaling.md), so they are upper bounds.
 CPU = "2-core x86_64 CPU"
 MEASURED = {
     ("cpu", "pid", "any"): Cost(None, 4.0, 0.1, "run pid"),
@@ -39,8 +41,8 @@ MEASURED = {
     ("cpu", "tdmpc2", "paper"): Cost(1.49, 120.0, 0.40 * 2000 * 125, "tdmpc2_train, 1 seed"),
     # 2026-12-15, the same CPU under heavy load (load average 8-16): upper bounds.
     ("cpu", "ppo", "fast"): Cost(19_089, 30.0, 3.0, "the paper preset's figure (same settings)"),
-    # 2026-12-21, nothing else running: the rate over iterations 37-111 of 744.
-    ("cpu", "sac", "fast"): Cost(519, 110.0, 8.0,
+    # 2026-12-22, 0.2.4 (2 CPU devices), nothing else running: 777 s in all.
+    ("cpu", "sac", "fast"): Cost(5_135, 45.0, 2.5,
                                  "run nominal --algos sac --preset fast, 5 seeds"),
     ("cpu", "tdmpc2", "fast"): Cost(120, 170.0, 300.0,
                                     "tdmpc2_train --preset fast, 1 seed, 16k frames"),

@@ -391,7 +391,7 @@ def write_report(records: list, path: str, sweep: str, preset: str, figure_paths
     header = (f"# {heading}\n\n"
               f"Written {time.strftime('%Y-%m-%d %H:%M:%S %Z')} on {platform.node()} "
               f"({os.cpu_count()} CPUs, jax {jax.__version__}, {device.platform}: "
-              f"{device.device_kind}; training split over {describe()}); "
+              f"{device.device_kind}; training split over up to {describe()}); "
               f"{len(records)} record(s). Paper values are from "
               f"Olivares et al. (2024).\n\n{INTRO}")
     sections = result_sections(records)[:-1] if sections is None else sections

@@ -138,7 +138,7 @@ def test_report_gives_iqm_and_probability_of_improvement_across_seeds(tmp_path):
     write_report(records, str(tmp_path / "report.md"), "nominal", "tiny", [])
     report = (tmp_path / "report.md").read_text()
     assert "### Across seeds (rliable)" in report
-    assert "training split over 1 cpu device(s) x 1 host process(es)" in report
+    assert "training split over up to 1 cpu device(s) x 1 host process(es)" in report
 
 
 def test_tables_name_the_preset_and_the_settings_a_run_was_given_with_set(tmp_path):

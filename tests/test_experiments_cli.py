@@ -31,6 +31,17 @@ def test_unknown_sweep_preset_and_algo_are_clear_errors(capsys):
     assert "-1" in capsys.readouterr().err
 
 
+def test_cpu_devices_are_checked_and_cannot_change_once_jax_has_started(capsys):
+    jax.numpy.zeros(1).block_until_ready()  # this process's JAX has started
+    have = len(jax.devices("cpu"))
+    assert main(["run", "pid", "--cpu-devices", "0", "--dry-run"]) == 2
+    assert "cpu devices must be a positive integer, got 0" in capsys.readouterr().err
+    assert main(["run", "pid", "--cpu-devices", str(have), "--dry-run"]) == 0
+    capsys.readouterr()
+    assert main(["run", "pid", "--cpu-devices", str(have + 1), "--dry-run"]) == 2
+    assert f"asked for {have + 1}, but the CPU has {have}" in capsys.readouterr().err
+
+
 def test_dry_run_lists_the_pid_evaluations(capsys):
     assert main(["run", "pid", "--dry-run"]) == 0
     out = capsys.readouterr().out

@@ -18,6 +18,7 @@ to float rounding (docs/scaling.md). Those subprocess tests compile every algori
 times, so they are marked ``slow`` and run with ``pytest -m slow``.
 """
 
+import json
 import os
 import socket
 import subprocess
@@ -254,3 +255,64 @@ def test_block_placement_pads_maps_and_gathers_in_model_order():
     for bad in (0, -1, 1.5, True):
         with pytest.raises(ValueError, match=r"block size must be a positive integer"):
             sharding.placement(1, block_size=bad)
+
+
+def test_fewest_devices_hold_the_models_at_the_least_models_per_device():
+    cases = {(5, 1): 1, (5, 2): 2, (5, 4): 3, (5, 8): 5, (1, 4): 1, (6, 4): 3, (8, 4): 4,
+             (2, 16): 2}
+    for (models, available), devices in cases.items():
+        assert sharding.fewest_devices(models, available) == devices
+        per_device = -(-models // available)
+        assert -(-models // devices) == per_device  # no slower than every device
+        assert -(-models // (devices - 1 or 1)) > per_device or devices == 1  # and no fewer
+    local = len(jax.local_devices())
+    assert sharding.model_mesh(models=1).size == 1
+    assert sharding.model_mesh(models=5).size == sharding.fewest_devices(5, local)
+    assert sharding.describe(models=1).startswith("1 cpu device(s)")
+
+
+CPU_CORES = textwrap.dedent("""
+    import json, sys
+    import x8jax, experiments.__main__  # importing runs no JAX operation: the count is still open
+    import jax
+    from x8jax.agents import sharding
+    asked = None if sys.argv[1] == "default" else int(sys.argv[1])
+    got = sharding.use_cpu_cores(asked)
+    jax.numpy.zeros(1).block_until_ready()  # JAX starts with that count
+    again = sharding.use_cpu_cores(got)  # the same count once JAX has started: accepted
+    try:
+        sharding.use_cpu_cores(got + 1)
+        error = None
+    except ValueError as e:
+        error = str(e)
+    print(json.dumps({"got": got, "again": again, "devices": len(jax.devices()),
+                      "default_after_start": sharding.use_cpu_cores(), "error": error,
+                      "cores": sharding.usable_cores(),
+                      "meshes": [sharding.model_mesh(models=m).size for m in (1, 2, 4, 5)],
+                      "described": sharding.describe(models=4)}))
+""")
+
+
+def cpu_cores(argument, **env):
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"} | env
+    done = subprocess.run([sys.executable, "-c", CPU_CORES, argument], cwd=ROOT, env=env,
+                          check=True, capture_output=True, text=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def test_use_cpu_cores_splits_the_cpu_before_jax_starts_and_refuses_after():
+    three = cpu_cores("3")
+    assert three["got"] == three["again"] == three["devices"] == 3
+    assert three["default_after_start"] == 3  # the default leaves a started backend as it is
+    assert "asked for 4, but the CPU has 3 device(s)" in three["error"]
+    assert "started before it could be set" in three["error"]
+    assert three["meshes"] == [1, 2, 2, 3]  # 4 models: 2 + 2, not 2 + 1 + 1 padded to 6
+    assert three["described"].startswith("2 cpu device(s)")
+    default = cpu_cores("default")
+    assert default["got"] == default["devices"] == default["cores"]
+    forced = cpu_cores("default", XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    assert forced["got"] == forced["devices"] == 2  # the user's XLA_FLAGS win
+    assert "XLA_FLAGS forces the host device count" in forced["error"]
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(ValueError, match=r"cpu devices must be a positive integer"):
+            sharding.use_cpu_cores(bad)

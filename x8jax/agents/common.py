@@ -172,7 +172,7 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
     n, total = keys.shape[0], trainer.num_iterations
     chunk = max(1, total // 20) if chunk is None else chunk
     hyper = broadcast_hyper(trainer.default_hyper, n) if hyper is None else hyper
-    place = sharding.placement(devices, block_size)
+    place = sharding.placement(devices, block_size, models=n)
     init, allocate, run = host_loop_programs(trainer, place.mesh)
     say = progress or (lambda *_: None)
     start = time.time()

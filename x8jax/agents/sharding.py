@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import os
 
 import jax
 import jax.numpy as jnp
@@ -63,18 +64,61 @@ def check_block_size(block_size):
     return block_size
 
 
-def model_mesh(num_devices: int | None = None) -> Mesh:
+def fewest_devices(models: int, available: int) -> int:
+    """The fewest of ``available`` devices that hold ``models`` models at the least models per
+    device: 5 models on 2 devices -> 2 (3 each, one padding copy), on 4 -> 3 (2 each), on 8 ->
+    5 (1 each). Devices beyond that would only hold padding."""
+    per_device = -(-models // available)
+    return -(-models // per_device)
+
+
+def model_mesh(num_devices: int | None = None, models: int | None = None) -> Mesh:
     """A one-axis mesh over the first ``num_devices`` local devices (default: the
-    `set_default_devices` count, else all of them)."""
+    `set_default_devices` count, else `fewest_devices` for ``models``, else all of them)."""
     local = jax.local_devices()
     num_devices = _default_devices if num_devices is None else num_devices
     if num_devices is None:
-        num_devices = len(local)
+        num_devices = len(local) if models is None else fewest_devices(models, len(local))
     if isinstance(num_devices, bool) or not isinstance(num_devices, (int, np.integer)) or not (
             1 <= num_devices <= len(local)):
         raise ValueError(f"devices must be an integer from 1 to {len(local)} (the local "
                          f"{local[0].platform} devices), got {num_devices!r}")
     return Mesh(np.array(local[:num_devices]), (AXIS,))
+
+
+def usable_cores() -> int:
+    """The CPU cores this process may run on (its affinity mask where the OS has one)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+
+
+def use_cpu_cores(count: int | None = None) -> int:
+    """Give JAX's CPU backend ``count`` devices (default: `usable_cores`), before JAX starts.
+
+    XLA runs one CPU device's program on about one core when its operations are small (SAC's
+    32-32 networks, PPO's minibatches), so one device per core trains the models' blocks side
+    by side: on 2 cores SAC `fast` 1.6x and PPO `paper` 1.3-1.6x as fast (docs/scaling.md).
+    Returns the CPU device count now in effect. If JAX has already started, or
+    ``XLA_FLAGS`` sets ``--xla_force_host_platform_device_count``, an explicit ``count`` that
+    differs from it raises ValueError and the default leaves it as it is. GPU and TPU devices
+    are not affected (the CPU backend's devices are then not the ones models train on)."""
+    if count is not None and (isinstance(count, bool) or not isinstance(count, (int, np.integer))
+                              or count < 1):
+        raise ValueError(f"cpu devices must be a positive integer, got {count!r}")
+    forced = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
+    wanted = usable_cores() if count is None else int(count)
+    if not forced:
+        try:
+            jax.config.update("jax_num_cpu_devices", wanted)
+            return wanted
+        except RuntimeError:  # the backends have started: their count stands
+            pass
+    have = len(jax.devices("cpu"))
+    if count is not None and have != wanted:
+        why = ("XLA_FLAGS forces the host device count" if forced
+               else "JAX's backends started before it could be set")
+        raise ValueError(f"cpu devices: asked for {wanted}, but the CPU has {have} device(s) "
+                         f"here ({why}); set it before any JAX operation runs")
+    return have
 
 
 def model_shardings(mesh: Mesh) -> tuple:
@@ -150,10 +194,13 @@ def gather_blocks(tree, n: int):
     return unpad(multihost_utils.process_allgather(tree, tiled=True), n)
 
 
-def describe(num_devices: int | None = None, block_size: int | None = None) -> str:
-    """How many devices and hosts the models are split over, for setups and reports."""
-    mesh = model_mesh(num_devices)
+def describe(num_devices: int | None = None, block_size: int | None = None,
+             models: int | None = None) -> str:
+    """How many devices and hosts ``models`` models (default: any number) are split over, for
+    setups and reports."""
     block_size = _default_block_size if block_size is None else check_block_size(block_size)
+    mesh = model_mesh(num_devices, models if block_size is None or models is None
+                      else -(-models // block_size))
     blocks = "" if block_size is None else f", in blocks of {block_size} model(s)"
     return (f"{mesh.size} {mesh.devices.flat[0].platform} device(s) x {process_count()} host "
             f"process(es){blocks}")
@@ -238,11 +285,13 @@ class BlockPlacement:
             (sum(x.shape[0] for x in xs),) + xs[0].shape[1:], xs[0].dtype), *placed)
 
 
-def placement(num_devices: int | None = None, block_size: int | None = None):
-    """`MeshPlacement` over ``num_devices`` local devices, or `BlockPlacement` on them when a
-    ``block_size`` is given (default: `set_default_block_size`'s)."""
-    mesh = model_mesh(num_devices)
+def placement(num_devices: int | None = None, block_size: int | None = None,
+              models: int | None = None):
+    """`MeshPlacement` over ``num_devices`` local devices (default: `model_mesh`'s for
+    ``models``), or `BlockPlacement` on them when a ``block_size`` is given (default:
+    `set_default_block_size`'s)."""
     block_size = _default_block_size if block_size is None else check_block_size(block_size)
     if block_size is None:
-        return MeshPlacement(mesh)
-    return BlockPlacement(tuple(mesh.devices.flat), block_size)
+        return MeshPlacement(model_mesh(num_devices, models))
+    blocks = None if models is None else -(-models // block_size)
+    return BlockPlacement(tuple(model_mesh(num_devices, blocks).devices.flat), block_size)
