@@ -80,6 +80,24 @@ def test_replay_pending_block_samples_as_if_added():
     assert int(flushed.size) == 5 and int(flushed.pointer) == 2
 
 
+def test_replay_draws_do_not_depend_on_unused_capacity():
+    """A buffer that never wraps samples the same transitions whatever its capacity: why SAC
+    `fast` may hold exactly its budget (750k) instead of the paper's 1M and train the same bits."""
+    def draws(capacity):
+        buffer = ReplayBuffer.create({"x": jnp.zeros(()), "flag": jnp.asarray(False)}, capacity)
+        buffer = buffer.add(stream([0, 1, 2, 3, 4]))
+        pending = buffer.pending(4).add(stream([5, 6, 7, 8]))
+        return [np.asarray(buffer.sample(jax.random.PRNGKey(k), 64, pending)["x"])
+                for k in range(3)] + [np.asarray(buffer.flush(pending).sample(
+                    jax.random.PRNGKey(9), 64)["x"])]
+    exact, roomy = draws(9), draws(1000)
+    for a, b in zip(exact, roomy):
+        np.testing.assert_array_equal(a, b)
+    assert len(set(np.concatenate(exact).astype(int).tolist())) == 9  # every transition seen
+    wrapped = draws(6)  # a buffer too small to hold them all draws others
+    assert any((a != b).any() for a, b in zip(exact, wrapped))
+
+
 def test_replay_sequences_run_oldest_first_across_the_ring_end_and_mask_after_an_end():
     buffer = ReplayBuffer.create({"x": jnp.zeros(()), "done": jnp.asarray(False)}, capacity=8)
     x = jnp.arange(11.0)  # the ring holds 3..10, 8..10 in slots 0..2

@@ -97,9 +97,11 @@ class SACConfig(PresetConfig):
         # 32-32 networks on batches of 64, LayerNorm critics and 3-step targets. The quickest
         # setting measured on a 2-core CPU that flies the paper's SAC quality (5 seeds in
         # 1,211 s: nominal 0.0733 +- 0.0087, the paper's 0.0664; half the updates gave 0.101).
+        # The buffer holds the whole budget (749,120 steps), as the paper's 1M does, so it never
+        # wraps and trains the same bits; a quarter less to hold and to save.
         "fast": {"num_envs": 2, "updates_per_step": 2, "hidden": (32, 32), "batch_size": 64,
                  "critic_layer_norm": True, "n_step": 3, "learning_starts": 5120,
-                 "steps_per_iteration": 500},
+                 "steps_per_iteration": 500, "buffer_size": 750_000},
         # Minutes on a 2-core CPU: the paper's schedule (one update per step) on a small
         # budget with smaller networks and batches.
         "quick": {"total_timesteps": 40_000, "learning_starts": 2_000, "buffer_size": 40_000,
