@@ -95,8 +95,9 @@ class SACConfig(PresetConfig):
         # Ours (docs/sac.md, row J): the paper's 750k steps per seed from 2 environments
         # stepped together, 2 updates per vector step (the paper's one update per env step) of
         # 32-32 networks on batches of 64, LayerNorm critics and 3-step targets. The quickest
-        # setting measured on a 2-core CPU that flies the paper's SAC quality (5 seeds in
-        # 1,211 s: nominal 0.0733 +- 0.0087, the paper's 0.0664; half the updates gave 0.101).
+        # setting measured on a 2-core CPU that flies the paper's SAC quality (5 seeds on two
+        # CPU devices in 777 s: nominal 0.0756 +- 0.0073, the paper's 0.0664, hard 0.134 against
+        # 0.1115; half the updates gave 0.101).
         # The buffer holds the whole budget (749,120 steps), as the paper's 1M does, so it never
         # wraps and trains the same bits; a quarter less to hold and to save.
         "fast": {"num_envs": 2, "updates_per_step": 2, "hidden": (32, 32), "batch_size": 64,
