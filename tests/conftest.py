@@ -7,6 +7,12 @@ import pytest
 from x8jax import simulator, x8_params
 from x8jax.wind import WindConfig
 
+# Start JAX now, on its default devices (one CPU device unless XLA_FLAGS says otherwise): the
+# command line called in-process then keeps that count instead of splitting the CPU into one
+# device per core (`x8jax.agents.sharding.use_cpu_cores`), so every test file sees the same
+# devices whatever ran before it. Subprocess tests start their own JAX.
+jax.devices()
+
 
 def still_air(dtype=jnp.float32) -> WindConfig:
     z3 = jnp.zeros((3,), dtype)

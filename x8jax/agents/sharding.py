@@ -96,7 +96,7 @@ def use_cpu_cores(count: int | None = None) -> int:
 
     XLA runs one CPU device's program on about one core when its operations are small (SAC's
     32-32 networks, PPO's minibatches), so one device per core trains the models' blocks side
-    by side: on 2 cores SAC `fast` 1.6x and PPO `paper` 1.3-1.6x as fast (docs/scaling.md).
+    by side: on 2 cores SAC `fast` 1.6-1.7x and PPO `paper` 1.25-1.6x as fast (docs/scaling.md).
     Returns the CPU device count now in effect. If JAX has already started, or
     ``XLA_FLAGS`` sets ``--xla_force_host_platform_device_count``, an explicit ``count`` that
     differs from it raises ValueError and the default leaves it as it is. GPU and TPU devices
@@ -199,8 +199,7 @@ def describe(num_devices: int | None = None, block_size: int | None = None,
     """How many devices and hosts ``models`` models (default: any number) are split over, for
     setups and reports."""
     block_size = _default_block_size if block_size is None else check_block_size(block_size)
-    mesh = model_mesh(num_devices, models if block_size is None or models is None
-                      else -(-models // block_size))
+    mesh = model_mesh(num_devices, _units(models, block_size))
     blocks = "" if block_size is None else f", in blocks of {block_size} model(s)"
     return (f"{mesh.size} {mesh.devices.flat[0].platform} device(s) x {process_count()} host "
             f"process(es){blocks}")
@@ -293,5 +292,10 @@ def placement(num_devices: int | None = None, block_size: int | None = None,
     block_size = _default_block_size if block_size is None else check_block_size(block_size)
     if block_size is None:
         return MeshPlacement(model_mesh(num_devices, models))
-    blocks = None if models is None else -(-models // block_size)
-    return BlockPlacement(tuple(model_mesh(num_devices, blocks).devices.flat), block_size)
+    return BlockPlacement(tuple(model_mesh(num_devices, _units(models, block_size)).devices.flat),
+                          block_size)
+
+
+def _units(models: int | None, block_size: int | None) -> int | None:
+    """What the devices hold one or more of: the models, or their blocks of ``block_size``."""
+    return models if models is None or block_size is None else -(-models // block_size)
