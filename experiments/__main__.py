@@ -54,7 +54,8 @@ def main(argv=None) -> int:
                           "(repeatable; ALGO.KEY=VALUE for one algorithm), e.g. "
                           "--set ppo.learning_rate=1e-3")
     run.add_argument("--devices", type=int, default=None,
-                     help="local devices each training's models are split over (default: all)")
+                     help="local devices each training's models are split over (default: the "
+                          "fewest that hold them at the least models per device)")
     run.add_argument("--cpu-devices", type=int, default=None,
                      help="devices JAX's CPU backend is split into, set before JAX starts "
                           "(default: one per usable core, so the models' blocks train side by "
