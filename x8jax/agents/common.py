@@ -158,10 +158,10 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
     iteration this call resumed from. A progress line gives the rate since the previous line
     (env-steps/s, or iterations/s over iterations that stepped no environment) and an ETA.
     The models are split over ``devices`` local devices (default: `sharding.fewest_devices`),
-    padded to a multiple of them; with ``block_size`` B (default: `sharding.set_default_block_size`'s)
-    they are trained in blocks of B by one program per device instead, which gives the same
-    bits on any device count (`sharding.BlockPlacement`). The result and the checkpoint hold
-    no padding, so a run resumes on any device count.
+    padded to a multiple of them; with ``block_size`` B (default:
+    `sharding.set_default_block_size`'s) they are trained in blocks of B by one program per
+    device instead, which gives the same bits on any device count (`sharding.BlockPlacement`).
+    The result and the checkpoint hold no padding, so a run resumes on any device count.
 
     After every chunk the state's float leaves and the chunk's metrics are checked on device
     (one reduction per leaf, one transfer): a non-finite state value or an infinite metric

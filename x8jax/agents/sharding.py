@@ -99,8 +99,8 @@ def use_cpu_cores(count: int | None = None) -> int:
     by side: on 2 cores SAC `fast` 1.6-1.7x and PPO `paper` 1.25-1.6x as fast (docs/scaling.md).
     Returns the CPU device count now in effect. If JAX has already started, or
     ``XLA_FLAGS`` sets ``--xla_force_host_platform_device_count``, an explicit ``count`` that
-    differs from it raises ValueError and the default leaves it as it is. GPU and TPU devices
-    are not affected (the CPU backend's devices are then not the ones models train on)."""
+    differs from it raises ValueError and the default leaves it as it is. GPU and TPU hosts
+    train on their accelerators, not the CPU backend's devices (not measured here: no GPU)."""
     if count is not None and (isinstance(count, bool) or not isinstance(count, (int, np.integer))
                               or count < 1):
         raise ValueError(f"cpu devices must be a positive integer, got {count!r}")
