@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from x8jax import AttitudeEnv, PID, PIDGains, make_params, rollout
-from x8jax.env import OBS_NAMES
+from x8jax.env import OBS_NAMES, mirror_action, mirror_obs, scale_obs
 from x8jax.params import DEG
 from x8jax.scenarios import AVP_CLIPS, fixed_target
 
@@ -279,3 +279,44 @@ def test_turbulence_normals_are_the_keys_standard_normals_bit_for_bit():
     ours = jax.jit(jax.vmap(lambda k: draw_turbulence_normals(k, jnp.float32)))(keys)
     plain = jax.jit(jax.vmap(lambda k: jax.random.normal(k, (4,), jnp.float32)))(keys)
     np.testing.assert_array_equal(np.asarray(ours), np.asarray(plain))
+
+
+def test_the_mirrored_flight_gives_the_mirrored_observations_and_the_same_rewards():
+    """The X8 and the task are left-right symmetric (what SAC's ``mirror_augment`` relies on):
+    flying the target (-phi_ref, theta_ref) with the aileron commands negated gives
+    `mirror_obs` of every observation and the same rewards, here bit for bit through a flight
+    that rolls past 90 deg and pulls both surfaces hard, with the AVP reward's action term on.
+    A mirror that missed an entry or negated a wrong one would fail; so would an asymmetric
+    airframe (a roll moment at zero aileron)."""
+    actions = jnp.clip(0.08 * jnp.cumsum(jax.random.uniform(
+        jax.random.PRNGKey(3), (400, 2), minval=-1.0, maxval=1.0), axis=0), -1.0, 1.0)
+
+    task = make_params("nominal", reward="avp")
+
+    def fly(target, actions):
+        params = fixed_target(task, target)
+        obs, state = ENV.reset(jax.random.PRNGKey(0), params)
+
+        def one(state, action):
+            obs, state, reward, *_ = ENV.step_env(jax.random.PRNGKey(1), state, action, params)
+            return state, (obs, reward)
+        return obs, jax.lax.scan(one, state, actions)[1]
+
+    start, (obs, rewards) = jax.jit(fly)(jnp.array([0.9, -0.4]), actions)
+    start_m, (obs_m, rewards_m) = jax.jit(fly)(jnp.array([-0.9, -0.4]), mirror_action(actions))
+    assert np.abs(np.asarray(obs[:, 0])).max() > np.pi / 2  # a hard flight, not a gentle one
+    np.testing.assert_array_equal(mirror_obs(start), start_m)
+    np.testing.assert_array_equal(mirror_obs(obs), obs_m)
+    np.testing.assert_array_equal(rewards, rewards_m)
+    assert np.abs(np.asarray(obs[:, [3, 5, 9]])).max(axis=0).min() > 0.01  # p, r, beta move
+
+
+def test_the_mirror_is_its_own_inverse_and_commutes_with_the_scaling():
+    obs = jax.random.normal(jax.random.PRNGKey(0), (5, 14)) + jnp.arange(14.0)
+    np.testing.assert_array_equal(mirror_obs(mirror_obs(obs)), obs)
+    np.testing.assert_allclose(mirror_obs(scale_obs(obs)), scale_obs(mirror_obs(obs)),
+                               rtol=1e-6)
+    negated = [name for name, a, b in zip(OBS_NAMES, np.asarray(obs[0]),
+                                          np.asarray(mirror_obs(obs)[0])) if a != b]
+    assert negated == ["phi", "p", "r", "err_phi", "beta", "last_aileron", "int_err_phi"]
+    np.testing.assert_array_equal(mirror_action(jnp.array([0.25, -0.75])), [-0.25, -0.75])

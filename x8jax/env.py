@@ -236,6 +236,28 @@ def scale_obs(obs):
     return (obs - jnp.asarray(OBS_CENTRE, obs.dtype)) / jnp.asarray(OBS_SCALE, obs.dtype)
 
 
+# The lateral mirror (left <-> right), ours, for learners that opt in (SAC's
+# ``mirror_augment``): the X8 and the task are symmetric about the body's x-z plane, so flying the
+# target (-phi_ref, theta_ref) with the aileron commands negated gives the mirrored
+# observations and the same rewards (to the bit without wind, tests/test_mirror.py); with wind
+# the mirrored flight is as likely as the flight, since every wind draw is symmetric. Mirroring
+# negates the roll-side entries and keeps the rest; it commutes with `scale_obs`, whose
+# centres are zero on every negated entry.
+MIRRORED_OBS = ("phi", "p", "r", "err_phi", "beta", "last_aileron", "int_err_phi")
+OBS_MIRROR = tuple(-1.0 if name in MIRRORED_OBS else 1.0 for name in OBS_NAMES)
+ACTION_MIRROR = (-1.0, 1.0)  # aileron negated, elevator kept
+
+
+def mirror_obs(obs):
+    """The observation (..., 14), raw or scaled, of the mirrored flight."""
+    return obs * jnp.asarray(OBS_MIRROR, obs.dtype)
+
+
+def mirror_action(action):
+    """The action (..., 2) of the mirrored flight."""
+    return action * jnp.asarray(ACTION_MIRROR, action.dtype)
+
+
 def airspeed_throttle(params: EnvParams, airspeed, integral):
     """The airspeed PI on the throttle: ``(throttle, new integral)`` for the airspeed [m/s]
     and the integral so far of the error [km/h s]."""
