@@ -15,7 +15,7 @@ from model_free_checks import (check_api_boundaries_fail_clearly, check_determin
                                check_saved_policy_evaluates_identically, final, models,
                                module_fixtures)
 from x8jax import AttitudeEnv, fixed_target, make_params, targets_rad
-from x8jax.env import scale_obs
+from x8jax.env import mirror_action, mirror_obs, scale_obs
 from x8jax.agents import sac
 from x8jax.params import DEG
 
@@ -204,8 +204,46 @@ def test_critic_layer_norm_makes_the_q_heads_scale_invariant():
     assert not np.allclose(sac.q_values(scaled, obs, action), sac.q_values(params, obs, action))
 
 
+def test_mirror_half_mirrors_the_second_half_of_every_observation_and_action():
+    """`mirror_half` replaces the batch's second half by its mirror images: observations (the
+    one-step next and the n-step bootstrap ones too) and actions mirrored, rewards and flags
+    kept, the first half untouched."""
+    rng = np.random.default_rng(0)
+    batch = {name: jnp.asarray(rng.normal(size=(6,) + shape).astype(np.float32))
+             for name, shape in (("obs", (14,)), ("next_obs", (14,)), ("bootstrap_obs", (14,)),
+                                 ("action", (2,)), ("reward", ()), ("gamma_n", ()))}
+    batch.update(terminated=jnp.asarray(rng.random(6) < 0.5), ended=jnp.ones(6, bool))
+    out = sac.mirror_half(batch)
+    assert set(out) == set(batch)
+    mirrors = {"obs": mirror_obs, "next_obs": mirror_obs, "bootstrap_obs": mirror_obs,
+               "action": mirror_action}
+    for name, value in batch.items():
+        np.testing.assert_array_equal(out[name][:3], value[:3])
+        np.testing.assert_array_equal(out[name][3:], mirrors.get(name, lambda x: x)(value[3:]))
+
+
+def test_mirror_augment_changes_the_updates_not_the_data(parallel_states):
+    """``mirror_augment`` acts on the sampled batches only: from the same key the buffer holds
+    the same random steps and the same first vector step of the iteration (acted before any
+    update), and the networks end elsewhere after the iteration's updates."""
+    config = dataclasses.replace(PARALLEL, mirror_augment=True)
+    trainer = sac.make_trainer(config, TASK)
+    initial, _ = jax.jit(trainer.init)(jax.random.PRNGKey(3), config.hyper)
+    after = jax.device_get(jax.jit(trainer.update)(initial, jnp.asarray(0, jnp.int32))[0])
+    _, plain, _ = parallel_states
+    before_updates = int(parallel_states[0].buffer.size) + PARALLEL.num_envs
+    for name in ("obs", "action", "reward", "bootstrap_obs"):
+        np.testing.assert_array_equal(after.buffer.data[name][:before_updates],
+                                      plain.buffer.data[name][:before_updates])
+    for name in ("actor", "q"):
+        assert not np.allclose(after.params[name]["dense_0"]["kernel"],
+                               plain.params[name]["dense_0"]["kernel"]), name
+
+
 def test_parallel_settings_are_checked():
     for bad, named in (({"n_step": 0}, "n_step"), ({"updates_per_step": 0}, "updates_per_step"),
-                       ({"num_envs": 4, "learning_starts": 8, "n_step": 3}, "n_step = 3")):
+                       ({"num_envs": 4, "learning_starts": 8, "n_step": 3}, "n_step = 3"),
+                       ({"mirror_augment": True, "batch_size": 31},
+                        "batch_size = 31 must be even")):
         with pytest.raises(ValueError, match=named):
             sac.SACConfig.preset("tiny", **bad)

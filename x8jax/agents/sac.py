@@ -13,9 +13,10 @@ observation as ``next_obs`` and only termination zeroes the next value. CAPS add
 
 Opt-in settings of ours (off in ``paper``; the ``fast`` preset uses them, docs/sac.md):
 ``num_envs`` environments per vector step, ``updates_per_step`` updates after each,
-LayerNorm critics (``critic_layer_norm``), n-step targets (``n_step``, `n_step_transition`) and
+LayerNorm critics (``critic_layer_norm``), n-step targets (``n_step``, `n_step_transition`),
 the observation centred and scaled (``obs_scaling``, `x8jax.env.scale_obs`: the agent, its
-buffer and its evaluation policy see only scaled observations).
+buffer and its evaluation policy see only scaled observations) and half of each batch mirrored
+left-right (``mirror_augment``, `mirror_half`).
 
 One iteration is a block of ``steps_per_iteration`` environment steps with their updates;
 ``make_train(config, env_params) -> train(key, hyper=None)``, vmappable over keys and `SACHyper`.
@@ -44,7 +45,8 @@ from x8jax.agents.common import (EpisodeStats, PresetConfig, Trainer, adam, chec
 from x8jax.agents.networks import init_mlp, mlp, normal_log_prob
 from x8jax.agents.normalization import RewardNormalizer
 from x8jax.agents.replay import ReplayBuffer
-from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams, scale_obs
+from x8jax.env import (ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams, mirror_action, mirror_obs,
+                       scale_obs)
 from x8jax.policies import Policy, no_state
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -85,6 +87,7 @@ class SACConfig(PresetConfig):
     critic_layer_norm: bool = False  # LayerNorm in the twin Qs' hidden layers
     n_step: int = 1  # n-step TD targets (1: the paper's one-step target)
     obs_scaling: bool = False  # the airspeed centred and scaled (x8jax.env.scale_obs)
+    mirror_augment: bool = False  # half of each batch mirrored left-right (`mirror_half`)
     eval_every: int = 50  # iterations between periodic evaluations (and after the last)
     eval_targets: int = 4  # per reference set (easy, medium)
     eval_steps: int = 1000
@@ -132,6 +135,9 @@ class SACConfig(PresetConfig):
             raise ValueError(f"steps_per_iteration x updates_per_step = "
                              f"{self.steps_per_iteration} x {self.updates_per_step} must be a "
                              f"multiple of policy_frequency = {self.policy_frequency}")
+        if self.mirror_augment and self.batch_size % 2:
+            raise ValueError(f"mirror_augment mirrors half of each batch: batch_size = "
+                             f"{self.batch_size} must be even")
         if self.random_steps < 1:
             raise ValueError(f"learning_starts = {self.learning_starts} gives no random step "
                              f"with num_envs = {self.num_envs}")
@@ -329,6 +335,18 @@ def skip_policy_update(s: SACState, batch, key):
     return s, {"actor_loss": nan, "caps_loss": nan}
 
 
+def mirror_half(batch: dict) -> dict:
+    """The batch with its second half replaced by those transitions' mirror images
+    (`x8jax.env.mirror_obs`, `mirror_action`; rewards and flags stay): every transition's mirror
+    is a transition of the same task, so the learner sees both sides of each flight. The samples
+    are drawn independently, so the second half is as good as a random half."""
+    half = batch["obs"].shape[0] // 2
+    mirrors = {"obs": mirror_obs, "next_obs": mirror_obs, "bootstrap_obs": mirror_obs,
+               "action": mirror_action}
+    return {name: (value.at[half:].set(mirrors[name](value[half:])) if name in mirrors
+                   else value) for name, value in batch.items()}
+
+
 def n_step_transition(window: dict, gamma) -> dict:
     """The n-step transition starting at the oldest of ``window``'s one-step transitions
     (leaves (n, num_envs, ...)), cut at the first episode end: the discounted sum of the m <= n
@@ -436,6 +454,8 @@ def make_trainer(config: SACConfig, env_params: EnvParams, env: AttitudeEnv = At
         stays a branch under `vmap`."""
         k_sample, k_q, k_policy = keys
         batch = s.buffer.sample(k_sample, config.batch_size, pending)
+        if config.mirror_augment:
+            batch = mirror_half(batch)
         s, q_info = update_q(s, batch, k_q, config.critic_layer_norm)
         due = update_index % config.policy_frequency == config.policy_frequency - 1
         s, policy_info = jax.lax.cond(due, policy_update, skip_policy_update, s, batch, k_policy)
