@@ -106,3 +106,17 @@ def test_error_split_separates_the_held_offset_from_the_response():
                                                    response_ms + 0.01**2 * 0.75]))
     assert split["rmse_without_offset"] == pytest.approx(np.sqrt([response_ms,
                                                                   response_ms + 0.01**2 * 0.75]))
+
+
+def test_side_split_separates_the_episodes_by_the_roll_targets_side():
+    """`benchmarks.steady_offset.side_split`: right-side episodes off by 0.2 rad in roll in
+    their response only, left-side ones by 0.1 rad in pitch throughout."""
+    from benchmarks.steady_offset import RESPONSE_STEPS, side_split
+    errors = np.zeros((4, 1000, 2))
+    errors[:2, :RESPONSE_STEPS, 0] = 0.2
+    errors[2:, :, 1] = 0.1
+    sides = side_split(errors, np.array([True, True, False, False]))
+    assert sides["right"]["response_rmse"] == pytest.approx([0.2, 0.0])
+    assert sides["right"]["rmse"] == pytest.approx([0.2 * np.sqrt(RESPONSE_STEPS / 1000), 0.0])
+    assert sides["left"]["rmse"] == pytest.approx([0.0, 0.1])
+    assert sides["left"]["response_rmse"] == pytest.approx([0.0, 0.1])
