@@ -282,7 +282,8 @@ PRESET_NOTES = {
     "tiny": "**Smoke run**: budgets of seconds; the numbers mean nothing.",
     "fast": "**Ours, not the paper's settings**: each agent at its fast setting (SAC: many "
             "environments per update, smaller networks and batches, LayerNorm critics, n-step "
-            "targets; TD-MPC2: see docs/tdmpc2.md; PPO: the paper's), the paper's 750k "
+            "targets, batches half mirrored left-right; TD-MPC2: see docs/tdmpc2.md; PPO: the "
+            "paper's), the paper's 750k "
             "environment steps per seed where the setting keeps them (docs/sac.md).",
 }
 

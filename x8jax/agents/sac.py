@@ -95,17 +95,17 @@ class SACConfig(PresetConfig):
 
     PRESETS = {
         "paper": {},
-        # Ours (docs/sac.md, row J): the paper's 750k steps per seed from 2 environments
-        # stepped together, 2 updates per vector step (the paper's one update per env step) of
-        # 32-32 networks on batches of 64, LayerNorm critics and 3-step targets. The quickest
-        # setting measured on a 2-core CPU that flies the paper's SAC quality (5 seeds on two
-        # CPU devices in 777 s: nominal 0.0756 +- 0.0073, the paper's 0.0664, hard 0.134 against
-        # 0.1115; half the updates gave 0.101).
+        # Ours (docs/sac.md, row J with the mirror): the paper's 750k steps per seed from 2
+        # environments stepped together, 2 updates per vector step (the paper's one update per
+        # env step) of 32-32 networks on batches of 64, LayerNorm critics, 3-step targets and
+        # half of each batch mirrored left-right. The quickest setting measured on a 2-core CPU
+        # near the paper's SAC quality (5 seeds on two CPU devices in 737 s: nominal 0.0692 +-
+        # 0.0075, the paper's 0.0664; hard 0.143 against 0.1115; half the updates gave 0.101).
         # The buffer holds the whole budget (749,120 steps), as the paper's 1M does, so it never
         # wraps and trains the same bits; a quarter less to hold and to save.
         "fast": {"num_envs": 2, "updates_per_step": 2, "hidden": (32, 32), "batch_size": 64,
-                 "critic_layer_norm": True, "n_step": 3, "learning_starts": 5120,
-                 "steps_per_iteration": 500, "buffer_size": 750_000},
+                 "critic_layer_norm": True, "n_step": 3, "mirror_augment": True,
+                 "learning_starts": 5120, "steps_per_iteration": 500, "buffer_size": 750_000},
         # Minutes on a 2-core CPU: the paper's schedule (one update per step) on a small
         # budget with smaller networks and batches.
         "quick": {"total_timesteps": 40_000, "learning_starts": 2_000, "buffer_size": 40_000,
