@@ -10,8 +10,8 @@ again into each episode's mean (the steady offset) and the spread around it, and
 recomputed with the offset removed: what the controller would fly with integral action
 (docs/tdmpc2.md, "Where `fast` loses to the PID"). A second line per controller splits by the
 target's side (roll target right or left). The airframe and the task are symmetric, so the
-sides differ only by their targets, which the PID's line shows, and by the controller (docs/sac.md,
-"Hard's gap by side").
+sides differ only by their targets, which the PID's line shows, and by the controller
+(docs/sac.md, "Hard's gap by side").
 """
 
 from __future__ import annotations

@@ -237,12 +237,13 @@ def scale_obs(obs):
 
 
 # The lateral mirror (left <-> right), ours, for learners that opt in (SAC's
-# ``mirror_augment``): the X8 and the task are symmetric about the body's x-z plane, so flying the
-# target (-phi_ref, theta_ref) with the aileron commands negated gives the mirrored
-# observations and the same rewards (to the bit without wind, tests/test_mirror.py); with wind
-# the mirrored flight is as likely as the flight, since every wind draw is symmetric. Mirroring
-# negates the roll-side entries and keeps the rest; it commutes with `scale_obs`, whose
-# centres are zero on every negated entry.
+# ``mirror_augment``): the X8 and the task are symmetric about the body's x-z plane, so flying
+# the target (-phi_ref, theta_ref) with the aileron commands negated gives the mirrored
+# observations and the same rewards (to the bit without wind, tests/test_env.py). Under wind
+# drawn in random directions (the scenarios' default) and on randomised airframes the mirrored
+# flight is as likely as the flight; a wind set to blow from one side is not mirrored. Mirroring
+# negates the roll-side entries and keeps the rest; it commutes with `scale_obs`, whose centres
+# are zero on every negated entry.
 MIRRORED_OBS = ("phi", "p", "r", "err_phi", "beta", "last_aileron", "int_err_phi")
 OBS_MIRROR = tuple(-1.0 if name in MIRRORED_OBS else 1.0 for name in OBS_NAMES)
 ACTION_MIRROR = (-1.0, 1.0)  # aileron negated, elevator kept
