@@ -95,16 +95,16 @@ class SACConfig(PresetConfig):
 
     PRESETS = {
         "paper": {},
-        # Ours (docs/sac.md, row J with the mirror): the paper's 750k steps per seed from 2
-        # environments stepped together, 2 updates per vector step (the paper's one update per
-        # env step) of 32-32 networks on batches of 64, LayerNorm critics, 3-step targets and
+        # Ours (docs/sac.md, row L): the paper's 750k steps per seed from 2 environments stepped
+        # together, 2 updates per vector step (the paper's one update per env step) of 32-32
+        # networks on batches of 64, LayerNorm critics, 20-step targets (0.2 s at 100 Hz) and
         # half of each batch mirrored left-right. The quickest setting measured on a 2-core CPU
-        # near the paper's SAC quality (5 seeds on two CPU devices in 737 s: nominal 0.0692 +-
-        # 0.0075, the paper's 0.0664; hard 0.143 against 0.1115; half the updates gave 0.101).
+        # at the paper's SAC quality (5 seeds on two CPU devices: nominal 0.0481 +- 0.0019, the
+        # paper's 0.0664; hard 0.1096 +- 0.0098 against 0.1115; 3-step targets gave 0.143).
         # The buffer holds the whole budget (749,120 steps), as the paper's 1M does, so it never
         # wraps and trains the same bits; a quarter less to hold and to save.
         "fast": {"num_envs": 2, "updates_per_step": 2, "hidden": (32, 32), "batch_size": 64,
-                 "critic_layer_norm": True, "n_step": 3, "mirror_augment": True,
+                 "critic_layer_norm": True, "n_step": 20, "mirror_augment": True,
                  "learning_starts": 5120, "steps_per_iteration": 500, "buffer_size": 750_000},
         # Minutes on a 2-core CPU: the paper's schedule (one update per step) on a small
         # budget with smaller networks and batches.
