@@ -41,8 +41,9 @@ MEASURED = {
     ("cpu", "tdmpc2", "paper"): Cost(1.49, 120.0, 0.40 * 2000 * 125, "tdmpc2_train, 1 seed"),
     # 2026-12-15, the same CPU under heavy load (load average 8-16): upper bounds.
     ("cpu", "ppo", "fast"): Cost(19_089, 30.0, 3.0, "the paper preset's figure (same settings)"),
-    # 2026-12-22, 0.2.5 (2 CPU devices, mirror_augment), nothing else running: 737 s in all.
-    ("cpu", "sac", "fast"): Cost(5_448, 45.0, 2.5,
+    # 2026-12-23, 0.2.6 (row L: 2 CPU devices, 20-step targets), from a clean clone, nothing
+    # else running: 851 s in all.
+    ("cpu", "sac", "fast"): Cost(4_716, 45.0, 2.5,
                                  "run nominal --algos sac --preset fast, 5 seeds"),
     ("cpu", "tdmpc2", "fast"): Cost(120, 170.0, 300.0,
                                     "tdmpc2_train --preset fast, 1 seed, 16k frames"),
