@@ -27,6 +27,7 @@ import optax
 from flax import struct
 
 from x8jax.agents import sharding
+from x8jax.agents.ranges import check_ranges
 from x8jax.agents.resume import load_progress, save_progress
 from x8jax.env import EnvParams
 from x8jax.evaluate import episode_metrics, rollout_targets, summarize_episodes
@@ -391,8 +392,9 @@ class PresetConfig:
     values).
 
     ``Config.preset(name, **overrides)``: the class's ``PRESETS[name]`` settings, then
-    ``overrides``; names of ``hyper`` fields go into ``hyper``. ``replace`` checks the names and
-    calls `validate`. ``to_dict`` / ``from_dict`` round-trip through JSON (saved with
+    ``overrides``; names of ``hyper`` fields go into ``hyper``. ``replace`` checks the names,
+    calls `validate` (how the fields fit together), then `ranges.check_ranges` (each numeric
+    field's range). ``to_dict`` / ``from_dict`` round-trip through JSON (saved with
     checkpoints).
     """
 
@@ -424,6 +426,7 @@ class PresetConfig:
             changes["hyper"] = changes.pop("hyper", self.hyper).replace(**hyper_changes)
         config = dataclasses.replace(self, **changes)
         config.validate()
+        check_ranges(config)
         return config
 
     def validate(self) -> None:

@@ -191,7 +191,7 @@ class TDMPC2Config(PresetConfig):
     def validate(self) -> None:
         check_positive(self, "horizon", "batch_size", "steps_per_iteration", "episode_length",
                        "num_envs", "updates_per_step", "action_repeat", "num_samples",
-                       "iterations", "eval_num_samples", "eval_iterations")
+                       "iterations", "eval_num_samples", "eval_iterations", "simnorm_dim")
         if self.latent_dim % self.simnorm_dim:
             raise ValueError(f"latent_dim {self.latent_dim} must be a multiple of simnorm_dim "
                              f"{self.simnorm_dim}")
