@@ -27,6 +27,7 @@ import optax
 from flax import struct
 
 from x8jax.agents import sharding
+from x8jax.agents.interrupt import check_stop
 from x8jax.agents.ranges import check_ranges
 from x8jax.agents.resume import load_progress, save_progress
 from x8jax.env import EnvParams
@@ -163,6 +164,8 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
     `sharding.set_default_block_size`'s) they are trained in blocks of B by one program per
     device instead, which gives the same bits on any device count (`sharding.BlockPlacement`).
     The result and the checkpoint hold no padding, so a run resumes on any device count.
+    Inside `interrupt.stop_on_signals` (the command line) a SIGINT or SIGTERM ends the loop
+    after the current chunk and its checkpoint, raising `interrupt.Interrupted`.
 
     After every chunk the state's float leaves and the chunk's metrics are checked on device
     (one reduction per leaf, one transfer): a non-finite state value or an infinite metric
@@ -218,6 +221,10 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
                 + _eta_text(total - stop, stop - first_stop, now - first_done)
                 + _latest_text(latest))
             last_print, window = now, (now, stop)
+        check_stop(f"{label.strip()}: training progress at iteration {stop}/{total} in "
+                   f"{checkpoint}" if checkpoint is not None else
+                   f"{label.strip()}: nothing (no checkpoint), stopped at iteration "
+                   f"{stop}/{total}")
     end = time.time()
     first_done = end if first_done is None else first_done
     timing = {"train_seconds": end - start, "init_seconds": init_s,
