@@ -28,6 +28,7 @@ from experiments.tables import (CSV_KEYS, robustness_tables, set_text, write_csv
                                write_markdown, write_report)
 from x8jax import evaluate_policy, make_params, targets_rad
 from x8jax.agents import sharding
+from x8jax.agents.interrupt import Interrupted, check_stop
 from x8jax.evaluate import make_first_seed_rollout, seed_statistics
 
 RECORD_KEY = ("controller", "variant", "train_scenario", "preset", "config_id", "scenario",
@@ -96,12 +97,27 @@ def load_records(path: str) -> list:
 def write_json_atomic(path: str, data) -> None:
     """``data`` as JSON at ``path``, via a temporary file fsynced before the rename: a kill or
     a power cut never leaves half a file."""
-    tmp = path + ".tmp"
+    tmp = f"{path}.{os.getpid()}.tmp"  # one per writer: two never share a temporary file
     with open(tmp, "w") as f:
         json.dump(data, f, indent=1)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def merge_records(on_disk: list, ours: list) -> list:
+    """``ours`` after every record of ``on_disk`` whose `record_key` none of ours has: what
+    another writer added since we read the file survives our write."""
+    keys = {record_key(r) for r in ours}
+    return [r for r in on_disk if record_key(r) not in keys] + ours
+
+
+def save_sweep_records(out_dir: str, records: list) -> list:
+    """`save_records` of ``records`` merged (`merge_records`) into the summary.json on disk,
+    re-read just before the write; returns the merged list."""
+    merged = merge_records(load_records(os.path.join(out_dir, "summary.json")), records)
+    save_records(out_dir, merged)
+    return merged
 
 
 def save_records(out_dir: str, records: list, csv_keys=CSV_KEYS) -> None:
@@ -216,6 +232,14 @@ def run_directory(out_dir: str, run, preset: str, n_seeds: int, config_id: str) 
                         f"{preset}-{n_seeds}seeds-{config_id}")
 
 
+def check_counts(seeds: int | None, key_sets: int | None) -> None:
+    """Refuse a seed or key-set count below 1 (None: the preset's)."""
+    if seeds is not None and seeds < 1:
+        raise ValueError(f"--seeds must be at least 1, got {seeds}")
+    if key_sets is not None and key_sets < 1:
+        raise ValueError(f"--key-sets must be at least 1, got {key_sets}")
+
+
 def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None = None,
               algos=None, variants=None, eval_key: int = 0, key_sets: int | None = None,
               overrides: dict | None = None) -> list:
@@ -223,13 +247,11 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
     ``key_sets`` None flies each wind setting with the preset's number of evaluation key sets;
     ``overrides`` maps a controller to config fields set over its preset (``--set``), recorded
     with its runs (and in their fingerprints, through the config)."""
-    if seeds is not None and seeds < 1:
-        raise ValueError(f"--seeds must be at least 1, got {seeds}")
-    if key_sets is not None and key_sets < 1:
-        raise ValueError(f"--key-sets must be at least 1, got {key_sets}")
+    check_counts(seeds, key_sets)
     runs = expand(sweep, algos, variants)
     writer = sharding.is_writer()  # in a jax.distributed group, process 0 writes the records
-    records = load_records(os.path.join(out_dir, "summary.json"))
+    summary = os.path.join(out_dir, "summary.json")
+    records = load_records(summary)
     done = {record_key(r) for r in records}
     n_evals = sum(len(r.evaluations) for r in runs)
     log(f"sweep {sweep}: {len(runs)} run(s), {n_evals} evaluation(s), preset {preset}, "
@@ -256,9 +278,13 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
             log(f"  {run.controller}/{run.variant}: all {len(run.evaluations)} done, skipped")
             continue
         finished += len(run.evaluations) - len(todo)
-        policy, params_batch, extras = obtain(
-            controller, setup, run.variant, run_directory(out_dir, run, preset, n_seeds,
-                                                          config_id), log)
+        try:
+            policy, params_batch, extras = obtain(
+                controller, setup, run.variant, run_directory(out_dir, run, preset, n_seeds,
+                                                              config_id), log)
+        except Interrupted as stop:  # stopped in its training: what the sweep kept, too
+            stop.kept.append(f"{len(records)} record(s) in {summary}")
+            raise
         for e in todo:
             t0 = time.time()
             metrics = evaluate_key_sets(policy, params_batch, e.scenario, e.level, e.refs,
@@ -269,7 +295,7 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
                                           e.refs))
             records.append(record)
             if writer:
-                save_records(out_dir, records)
+                records = save_sweep_records(out_dir, records)
             finished += 1
             elapsed = time.time() - t0
             steps = metrics["n_seeds"] * n_keys[e] * 25 * 2000
@@ -279,11 +305,12 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
                 f"{e.refs}: rmse {metrics['rmse']:.4f}{spread} fluct {metrics['fluct']:.5f} "
                 f"oob {metrics['n_out_of_bounds']}  ({elapsed:.1f} s, {steps / elapsed:,.0f} "
                 f"steps/s, {time.time() - start:.0f} s elapsed)")
+            check_stop(f"{len(records)} record(s) in {summary}")
         if writer:
             save_trajectories(out_dir, run, policy, params_batch, eval_key)
             write_outputs(out_dir, records, sweep, preset)
     if writer:
-        save_records(out_dir, records)
+        records = save_sweep_records(out_dir, records)
         written = write_outputs(out_dir, records, sweep, preset)
         log(f"wrote {out_dir}/summary.json, summary.csv, summary.md, report.md and "
             f"{len(written)} figure(s) ({time.time() - start:.0f} s)")
