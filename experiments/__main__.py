@@ -7,15 +7,23 @@ models over N local devices (``--cpu-devices N``: the CPU split into N devices, 
 per core), ``--block-size B`` to train them in blocks of B (the same bits on any device count),
 and ``--coordinator HOST:PORT --num-processes P --process-id I`` to train across hosts with
 `jax.distributed` (docs/scaling.md).
+
+A ``run`` holds a lock on its ``--out`` folder (a second run there stops at once, naming the
+first), checks each run's estimated memory against the device's before compiling (``--dry-run``
+shows it; ``--skip-memory-check``) and stops cleanly on SIGINT or SIGTERM, printing what it kept
+and the command that resumes (`experiments.safety`, `x8jax.agents.interrupt`).
 """
 
 from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
 import dataclasses
+import os
 import sys
 
+from experiments import safety
 from experiments.controllers import controller_names
 from experiments.presets import PRESETS
 from experiments.sweeps import SWEEPS, expand
@@ -48,7 +56,8 @@ def main(argv=None) -> int:
                      help="evaluation key sets per wind setting (default: the preset's)")
     run.add_argument("--algos", default=None, help=f"comma list of {', '.join(controller_names())}")
     run.add_argument("--variants", default=None, help="comma list, e.g. base,caps,avp")
-    run.add_argument("--dry-run", action="store_true", help="list the runs and stop")
+    run.add_argument("--dry-run", action="store_true",
+                     help="list the runs with their estimated memory and stop")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="settings",
                      help="override a field of the trained algorithms' preset configs "
                           "(repeatable; ALGO.KEY=VALUE for one algorithm), e.g. "
@@ -64,6 +73,10 @@ def main(argv=None) -> int:
                      help="train the models in blocks of this many, one program per device, "
                           "for the same bits on any number of devices and hosts (default: one "
                           "program over all devices; docs/scaling.md)")
+    run.add_argument("--skip-memory-check", action="store_true",
+                     help="train even where a run's estimated memory (parameters, optimiser, "
+                          "replay, batch, times seeds; see --dry-run) exceeds what the device "
+                          "has (GPU: its bytes_limit; CPU: MemAvailable)")
     run.add_argument("--coordinator", default=None, metavar="HOST:PORT",
                      help="train across processes/hosts: process 0's address, given to "
                           "jax.distributed.initialize (docs/scaling.md)")
@@ -134,20 +147,54 @@ def main(argv=None) -> int:
         algos, variants = csv_list(args.algos), csv_list(args.variants)
         runs = expand(args.sweep, algos, variants)
         overrides = parse_overrides(args.settings, runs, args.preset)
+        from experiments.runner import check_counts
+        check_counts(args.seeds, args.key_sets)
         if args.dry_run:
+            footprints = safety.run_footprints(runs, args.preset, args.seeds, overrides)
             for r in runs:
                 changed = "".join(f", {key}={value!r}"
                                   for key, value in overrides.get(r.controller, {}).items())
                 print(f"{r.controller}/{r.variant} trained on {r.train_scenario}{changed}: "
-                      + ", ".join(f"{e.scenario}/{e.level}/{e.refs}" for e in r.evaluations))
+                      + ", ".join(f"{e.scenario}/{e.level}/{e.refs}" for e in r.evaluations)
+                      + (memory_text(*footprints[r]) if r in footprints else ""))
             return 0
-        from experiments.runner import run_sweep  # imports JAX work only when running
-        run_sweep(args.sweep, args.out or f"results/{args.sweep}", args.preset, args.seeds, algos,
-                  variants, key_sets=args.key_sets, overrides=overrides)
-        return 0
+        return train_sweep(args, runs, overrides, argv)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+
+
+def memory_text(models: int, fp) -> str:
+    """A dry run's memory column: the run's estimate and what one model holds."""
+    from x8jax.agents.footprint import format_bytes
+    need, devices, platform = safety.memory_needed(models, fp)
+    return (f"; memory ~{format_bytes(need)} for {models} model(s) on {devices} {platform} "
+            f"device(s), {fp.describe()}")
+
+
+def train_sweep(args, runs, overrides: dict, argv) -> int:
+    """`runner.run_sweep` holding the ``--out`` folder's lock (process 0 of a group, the one
+    that writes), after the memory check; a SIGINT or SIGTERM stops it after the current chunk
+    or record, says what was kept and how to resume, and exits 130 or 143."""
+    from experiments.runner import run_sweep  # imports JAX work only when running
+    from x8jax.agents import sharding
+    from x8jax.agents.interrupt import Interrupted, stop_on_signals
+    out = args.out or f"results/{args.sweep}"
+    command = safety.command_line(argv)
+    os.makedirs(out, exist_ok=True)
+    with (safety.folder_lock(out, command) if sharding.is_writer()
+          else contextlib.nullcontext()):
+        if not args.skip_memory_check:
+            safety.check_memory(safety.run_footprints(runs, args.preset, args.seeds, overrides))
+        try:
+            with stop_on_signals():
+                run_sweep(args.sweep, out, args.preset, args.seeds, csv_list(args.algos),
+                          csv_list(args.variants), key_sets=args.key_sets, overrides=overrides)
+        except Interrupted as stop:
+            print(f"{stop}; kept:\n" + "".join(f"  {line}\n" for line in stop.kept)
+                  + f"resume with the same command:\n  {command}", file=sys.stderr, flush=True)
+            return stop.exit_status
+    return 0
 
 
 def parse_overrides(settings, runs, preset: str) -> dict:
