@@ -15,7 +15,9 @@ It leaves out XLA's own temporaries (such as a copy of a replay buffer updated i
 compiled programs and the evaluation's rollouts: it aims at the order of magnitude, not the
 byte. Against XLA's memory analysis of the compiled training loop on the CPU (arguments plus
 temporaries) it gave 0.8x (PPO tiny, 1000 models), 1.0x (SAC fast), 0.5x (TD-MPC2 fast, whose
-loop copies its buffer) and 1.3x (APG tiny).
+loop copies its buffer) and 1.3x (APG tiny); a whole training of PPO tiny with 3000 models on
+two CPU devices, checkpoints included, grew the process by 2.4 GiB against 1.5 GiB estimated
+(the rest: compiling and XLA's temporaries).
 `run_bytes` scales it to a run: every model's state, every model's batch at once (with
 ``--block-size``, one block per device at a time), and on the CPU a second copy of the state,
 the host copy each checkpoint is written from.
@@ -30,6 +32,7 @@ import os
 import jax
 import jax.numpy as jnp
 
+from x8jax.agents.common import empty_metrics
 from x8jax.env import ACTION_SIZE, OBS_SIZE
 
 GIB = 2 ** 30
@@ -117,7 +120,6 @@ BATCH_VALUES = {"ppo": ppo_batch_values, "sac": sac_batch_values,
 def model_footprint(algorithm: str, trainer, config) -> Footprint:
     """One model's `Footprint` under ``trainer`` (built from ``config``); an algorithm without
     a `BATCH_VALUES` entry counts its state only."""
-    from x8jax.agents.common import empty_metrics
     state, _ = jax.eval_shape(trainer.init, jax.random.PRNGKey(0), trainer.default_hyper)
     sizes = dict.fromkeys(("parameters", "optimiser", "replay", "other"), 0)
     for path, leaf in jax.tree_util.tree_flatten_with_path(state)[0]:
