@@ -7,7 +7,9 @@ trained parameters fly): `ppo`, `sac`, the package `tdmpc2` and, beyond the pape
 from a chunked host loop with progress lines and resume (`resume`); ``common.train_from`` makes
 it one program for ``jax.jit(jax.vmap(train))``. Shared pieces: `networks` (MLPs,
 Gaussians), `normalization` (gymnasium-style reward normalisation), `replay` (the on-device ring,
-transitions or sequences). `checkpoint` saves and loads trained policies with their config for
+transitions or sequences). Run safety: `ranges` (every numeric config field's allowed range),
+`footprint` (a run's memory, estimated from its config) and `interrupt` (SIGINT/SIGTERM end a
+host loop after its current chunk, where asked). `checkpoint` saves and loads trained policies with their config for
 any registered algorithm. `paper_checkpoints` turns the paper's published PyTorch agents into PPO
 and SAC policy parameters, read without torch by `torch_checkpoint`'s restricted unpickler.
 
