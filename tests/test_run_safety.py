@@ -237,3 +237,18 @@ def test_the_dry_run_shows_every_runs_memory_and_sac_fast_fits_a_24_gib_machine(
         assert "per model (parameters" in line and "replay" in line and "batch" in line
     assert set(memory) == {"sac/base", "sac/caps"} and memory["sac/base"][1] == 5
     assert 5 * 100 * 2 ** 20 < memory["sac/base"][0] < 24 * 2 ** 30  # 5 buffers of 750k steps
+
+
+def test_a_float_field_named_like_a_count_need_only_be_positive():
+    """An outside algorithm's ``step_size: float = 0.5`` matches the ``*_size`` count rule by
+    name; its declared float keeps it a positive number, not an integer >= 1."""
+    @dataclasses.dataclass(frozen=True)
+    class StepConfig:
+        step_size: float = 0.5
+        batch_size: int = 8
+
+    ranges.check_ranges(StepConfig())
+    with pytest.raises(ValueError, match=r"step\.step_size=0\.0 is out of range: must be > 0"):
+        ranges.check_ranges(StepConfig(step_size=0.0))
+    with pytest.raises(ValueError, match=r"step\.batch_size=0\.5 .*an integer >= 1"):
+        ranges.check_ranges(StepConfig(batch_size=0.5))

@@ -151,14 +151,25 @@ def _values(value) -> list:
     return [value]
 
 
+def declared_floats(config) -> set:
+    """The fields of ``config`` and its hyperparameters whose declared default is a float: a
+    name that reads like a count there (an outside algorithm's ``step_size``) is no count, only
+    positive."""
+    classes = [config] + ([config.hyper] if hasattr(config, "hyper") else [])
+    return {f.name for c in classes for f in dataclasses.fields(c)
+            if isinstance(f.default, float)}
+
+
 def check_ranges(config) -> None:
     """Raise ValueError naming the first numeric field of ``config`` outside its rule's range
     (fields without a rule are left to the config's own `validate`)."""
-    algorithm = algorithm_name(config)
+    algorithm, floats = algorithm_name(config), declared_floats(config)
     for field, value in numeric_fields(config).items():
         rule = rule_for(algorithm, field)
         if rule is None:
             continue
+        if rule.integer and field in floats:
+            rule = POSITIVE
         bad = next((v for v in _values(value) if not rule.allows(v)), None)
         if bad is not None:
             shown = value if isinstance(value, (tuple, numbers.Real)) else bad
