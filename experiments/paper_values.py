@@ -26,6 +26,11 @@ NO_WIND = {
                         "hard": (0.0809, 0.0003, 0.00597)},
 }
 
+# (controller, variant) -> (rmse, rmse_sem) of Table 5's "nominal" column: the mean of easy and
+# medium over the same seeds, with the paper's SEM of that mean (PID is one run).
+TABLE5_NOMINAL = {("pid", "base"): (0.0420, 0.0), ("ppo", "base"): (0.0529, 0.0012),
+                  ("sac", "base"): (0.0664, 0.0083), ("tdmpc2", "base"): (0.0381, 0.0010)}
+
 _LEVELS = ("off", "light", "moderate", "severe")
 
 # controller -> refs -> avg RMSE per level (Figures 4 and 5). PPO and SAC with CAPS, TD-MPC AVP.
