@@ -1,4 +1,25 @@
-"""Shared fixtures: the default X8 and a helper that flies the bare simulator."""
+"""Shared fixtures (the default X8, a helper that flies the bare simulator) and the two tiers.
+
+**Fast tier** (``python -m pytest``, at most 5 minutes on a 2-core CPU): every module's
+behaviour on tiny shapes: physics, wind, the task, evaluation, each agent's losses and one
+short training, the command line's errors, the interfaces, resume and the registry.
+
+**Slow tier** (``python -m pytest -m slow``, CI runs it after the fast one; with it CI's two
+tiers take at most 60 minutes): tests marked ``slow``. They are what costs minutes rather than
+seconds: trained quality at a real budget (`tests/test_quality.py`), the JSBSim validation, the
+notebook, the paper's agents, multi-device and multi-process runs, and the identity checks that
+train or compile a whole program a second time (the same bits beside other seeds, after a
+resume, through the host loop) where a fast test already runs that program once.
+
+Compilation dominates both tiers, so one persistent compilation cache serves a whole session:
+its workers and the subprocesses they start share it, and a program compiled twice (the same
+evaluation in several files, a subprocess sweep and its rerun) compiles once. It starts empty,
+in a temporary folder removed at the end, so no session reads another's.
+"""
+
+import os
+import shutil
+import tempfile
 
 import jax
 import jax.numpy as jnp
@@ -6,6 +27,23 @@ import pytest
 
 from x8jax import simulator, x8_params
 from x8jax.wind import WindConfig
+
+CACHE_VARIABLE = "X8JAX_TEST_COMPILATION_CACHE"
+
+
+def pytest_configure(config):
+    """The session's compilation cache: made by the first process (the controller when tests
+    run in workers), inherited by the workers and subprocesses through the environment."""
+    if CACHE_VARIABLE not in os.environ:
+        os.environ[CACHE_VARIABLE] = tempfile.mkdtemp(prefix="x8jax-jax-cache-")
+        config.add_cleanup(lambda: shutil.rmtree(os.environ.pop(CACHE_VARIABLE), True))
+    cache = os.environ[CACHE_VARIABLE]
+    os.environ.update(JAX_COMPILATION_CACHE_DIR=cache, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+                      JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+    jax.config.update("jax_compilation_cache_dir", cache)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
 
 # Start JAX now, on its default devices (one CPU device unless XLA_FLAGS says otherwise): the
 # command line called in-process then keeps that count instead of splitting the CPU into one

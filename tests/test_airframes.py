@@ -90,6 +90,7 @@ def run(params, state, key):
     return history, state, keys
 
 
+@pytest.mark.slow  # flies two programs for bits
 def test_switch_off_flies_the_nominal_airframe_bit_for_bit_and_ignores_the_factors():
     nominal, off = make_params("nominal"), make_params("airframes", "off")
     assert not off.randomize_airframe and leaves_equal(nominal, off)
@@ -175,6 +176,7 @@ def test_make_params_airframe_settings_and_errors_name_the_bad_value():
         ENV.reset(jax.random.PRNGKey(0), make_params("nominal").replace(airframe_scale=0.3))
 
 
+@pytest.mark.slow  # float64 recompile; the fast tier's float64 test is test_env's
 def test_randomised_airframes_in_float64():
     with jax.enable_x64(True):
         params = make_params("airframes", "severe", variant="gryte")

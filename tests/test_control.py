@@ -67,6 +67,7 @@ def test_trim_and_lqr_refuse_bad_settings():
         lqr.LQRConfig(max_rate_deg_s=0.0)
 
 
+@pytest.mark.slow  # LQR's flying quality
 def test_lqr_stabilises_its_models_and_holds_easy_targets():
     config = lqr.LQRConfig(roll_grid_deg=(-30.0, 0.0, 30.0), pitch_grid_deg=(-20.0, 0.0, 20.0))
     params = make_params("nominal")
@@ -86,6 +87,7 @@ def test_lqr_stabilises_its_models_and_holds_easy_targets():
     assert np.all(traj.alive) and settled.max() < 1 * DEG  # every target held within 1 deg
 
 
+@pytest.mark.slow  # the oracle planner's flying quality
 def test_oracle_tracks_the_true_state_and_plans_with_the_tdmpc2_planner():
     """Without wind the oracle's copy of the env state is the true state, and its MPPI (a
     small planner) flies a target better than holding the surfaces at zero."""

@@ -103,6 +103,7 @@ def whole_sweep(tmp_path_factory):
     return out, env
 
 
+@pytest.mark.slow  # end to end: a whole sweep in a subprocess
 def test_experiments_command_trains_and_records_ppo(whole_sweep):
     out, _ = whole_sweep
     records = json.loads((out / "summary.json").read_text())
@@ -129,6 +130,7 @@ def numbers(out):
             {k: r[k] for k in keep if k in r} for r in records}
 
 
+@pytest.mark.slow  # end to end: a sweep killed and rerun
 def test_sigkill_mid_sweep_then_rerun_gives_the_uninterrupted_numbers(whole_sweep, tmp_path):
     """A sweep killed (SIGKILL) between an agent's evaluations and run again skips what is
     done, flies the rest from the saved policy and ends with the uninterrupted sweep's records."""

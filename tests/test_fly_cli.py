@@ -15,6 +15,7 @@ PT = Path(__file__).resolve().parents[2] / "shared/paper-models/ppo/base/seed_1.
 
 
 @pytest.mark.skipif(not PT.is_file(), reason=f"no checkpoint at {PT}")
+@pytest.mark.slow  # the paper's agents
 def test_fly_a_paper_checkpoint_and_the_same_policy_saved(tmp_path, capsys):
     argv = ["fly", "--policy", str(PT), "--target", "20", "-10", "--scenario", "gusts",
             "--level", "moderate", "--out", str(tmp_path / "pt")]

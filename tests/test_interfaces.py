@@ -251,6 +251,7 @@ def purejaxrl_ppo(env, env_params, num_envs, num_steps, iterations, epochs, lr=1
     return train, evaluate
 
 
+@pytest.mark.slow  # training quality through the gymnax interface
 def test_gymnax_purejaxrl_style_ppo_learns():
     """PureJaxRL-style PPO (16 envs x 200-step episodes, 30 iterations of 200 steps: 96k env
     steps, 4 epochs each), jitted end to end, flies the same episodes with a higher return than

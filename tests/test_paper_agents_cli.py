@@ -8,6 +8,9 @@ import pytest
 
 from experiments.__main__ import main
 
+# Slow tier: the paper's agents through the command line
+pytestmark = pytest.mark.slow
+
 MODELS = Path(__file__).resolve().parents[2] / "shared" / "paper-models"
 
 

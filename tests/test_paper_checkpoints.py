@@ -208,6 +208,7 @@ def test_converted_policies_act_as_the_papers_networks(algo, variant):
 
 
 @needs_models
+@pytest.mark.slow  # the paper's agents' quality
 def test_the_papers_ppo_flies_its_table_5_easy_number():
     policy, params, _ = load_paper_agents(MODELS, "ppo", "base")
     metrics = x8jax.evaluate_policy(policy, params, x8jax.make_params("nominal"), "easy")

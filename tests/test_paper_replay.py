@@ -60,6 +60,7 @@ def assert_same_episode(raw, k, metrics):
                                    atol=1e-12, err_msg=name)
 
 
+@pytest.mark.slow  # validation: the paper's turbulence replayed
 def test_turbulence_replay_carries_the_filters_and_matches_a_rollout():
     seeds = paper_seeds()
     levels = ("light", "off", "moderate")
@@ -101,6 +102,7 @@ def test_continuous_protocol_runs_one_stream_through_the_levels():
     assert out["light"]["rmse"] != out["moderate"]["rmse"]
 
 
+@pytest.mark.slow  # validation: the paper's gusts replayed
 def test_gust_replay_flies_each_gust_in_its_drawn_direction():
     seeds = paper_seeds()
     out = replay(PID, GAINS, "gusts", "medium", jax.random.PRNGKey(0), levels=("severe",),

@@ -3,6 +3,7 @@ smooths and a saved policy evaluates as before (the experiments command that tra
 tests/test_experiments_cli.py)."""
 
 import numpy as np
+import pytest
 
 from model_free_checks import (check_api_boundaries_fail_clearly, check_deterministic_and_bounded,
                                check_frozen_learning_rate, check_improves,
@@ -44,6 +45,7 @@ def test_caps_lowers_the_actuation_fluctuation(together):
     assert np.all(final(together, "caps_loss")[2:4] < final(together, "caps_loss")[0:2])
 
 
+@pytest.mark.slow  # trains the module's program a second time
 def test_same_key_same_bits_whatever_is_trained_beside_it(trained):
     check_same_bits_beside_other_partners(trained[0], KEYS, HYPERS, trained[1])
 

@@ -52,6 +52,7 @@ def test_gru_state_is_zeroed_where_an_episode_starts():
     assert not np.allclose(unreset[6:], fresh, atol=1e-3)  # the reset is what made them equal
 
 
+@pytest.mark.slow  # compiles a memory PPO (ours, opt-in); its units stay fast
 def test_rollout_marks_starts_and_the_history_holds_its_episode_only():
     state = first_state(HISTORY)
     _, traj = jax.jit(lambda s: ppo.rollout(ppo.AttitudeEnv(), TASK, HISTORY, s,
@@ -67,6 +68,7 @@ def test_rollout_marks_starts_and_the_history_holds_its_episode_only():
                 np.testing.assert_array_equal(stacked[t, n, :-1], stacked[t - 1, n, 1:])
 
 
+@pytest.mark.slow  # compiles a memory PPO (ours, opt-in); its units stay fast
 def test_gru_training_pass_recomputes_what_acting_computed():
     """On the rollout's own parameters the sequences re-run from their stored states give the
     rollout's log-probabilities and values (ratio 1), across episode starts inside them."""
@@ -91,6 +93,7 @@ def test_gru_training_pass_recomputes_what_acting_computed():
     assert abs(float(info["approx_kl"])) < 1e-6
 
 
+@pytest.mark.slow  # trains the GRU PPO twice
 def test_a_gru_seed_depends_on_nothing_trained_beside_it():
     """The history's buffers are per environment like the observations (the rollout test), so
     the MLP's partner test covers it; the GRU adds the stored states and sequences. Seed 1
@@ -129,6 +132,7 @@ def test_memory_settings_are_checked():
         ppo.PPOConfig.preset("tiny", memory="gru", sequence_length=100)
 
 
+@pytest.mark.slow  # compiles a memory PPO (ours, opt-in); its units stay fast
 def test_gru_policy_saves_loads_and_flies_from_a_zero_state(tmp_path):
     params = jax.jit(jax.vmap(lambda k: ppo.actor_params(GRU, ppo.init_params(k, GRU))))(KEYS)
     policy = ppo.policy_for(GRU)

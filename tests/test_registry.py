@@ -131,6 +131,7 @@ def test_a_new_algorithm_resumes_with_the_same_bits(constant, tmp_path):
     assert not np.allclose(np.asarray(resumed["policy_params"]["action"]), 0.0)  # it moved
 
 
+@pytest.mark.slow  # trains a second time in one program
 def test_the_host_loop_trains_what_the_single_program_trains(constant):
     """`run_training` (vmapped init, chunked loop) against ``jit(vmap(train_from(trainer)))``,
     the one program a notebook compiles, for two models and for one alone: equal up to the

@@ -34,6 +34,7 @@ def stop_after(calls: int):
     return progress
 
 
+@pytest.mark.slow  # PPO trained twice; the fast tier resumes the registry's constant algorithm and TD-MPC2
 def test_training_resumes_from_its_last_chunk_with_the_same_bits(tmp_path):
     """PPO in blocks of one model (`sharding.BlockPlacement`); over the default mesh:
     tests/test_registry.py (the constant algorithm, cheap to compile) and TD-MPC2's

@@ -71,6 +71,7 @@ def test_progress_lines_carry_an_eta():
     assert _eta_text(0, 5, 1.0) == "" and _eta_text(5, 0, 0.0) == ""
 
 
+@pytest.mark.slow  # a soak: a million steps
 def test_a_million_random_steps_over_every_setting_stay_finite():
     """`benchmarks.fuzz` at 1e6 steps: every scenario and level, mixes included, one program
     (the rows-only auto-reset, whose batching rule also meets batched settings here)."""

@@ -71,6 +71,7 @@ def test_caps_lowers_the_actuation_fluctuation(together):
     assert np.all(final(together, "caps_loss")[2:4] < 0.1 * final(together, "caps_loss")[0:2])
 
 
+@pytest.mark.slow  # trains the module's program a second time
 def test_same_key_same_bits_whatever_is_trained_beside_it(trained):
     check_same_bits_beside_other_partners(trained[0], KEYS, HYPERS, trained[1])
 
@@ -134,6 +135,7 @@ def parallel_states():
     return jax.device_get((initial, after, metrics))
 
 
+@pytest.mark.slow  # a second SAC trainer, of the parallel settings (ours)
 def test_n_step_buffer_holds_each_step_once_with_its_window(parallel_states):
     """After init's random steps: the buffer's transitions of one environment follow each other
     (one's next observation is the next one's observation), and each bootstraps from the
@@ -150,6 +152,7 @@ def test_n_step_buffer_holds_each_step_once_with_its_window(parallel_states):
     np.testing.assert_allclose(data["gamma_n"], PARALLEL.hyper.gamma ** n, rtol=1e-6)
 
 
+@pytest.mark.slow  # a second SAC trainer, of the parallel settings (ours)
 def test_updates_per_step_sets_the_number_of_gradient_steps(parallel_states):
     """Adam's step counts after one iteration: ``updates_per_step`` Q steps per vector step,
     and policy steps on every ``policy_frequency``-th update (that many each)."""
@@ -163,6 +166,7 @@ def test_updates_per_step_sets_the_number_of_gradient_steps(parallel_states):
     assert np.isfinite(metrics["q_loss"]) and np.isfinite(metrics["actor_loss"])
 
 
+@pytest.mark.slow  # compiles two SAC first steps (ours, opt-in)
 def test_obs_scaling_stores_scaled_observations_and_flies_them():
     """With ``obs_scaling`` one uniform random step, in 1-step episodes (so the stored next
     observation is the finished episode's last one), stores `scale_obs` of what it stores
@@ -222,6 +226,7 @@ def test_mirror_half_mirrors_the_second_half_of_every_observation_and_action():
         np.testing.assert_array_equal(out[name][3:], mirrors.get(name, lambda x: x)(value[3:]))
 
 
+@pytest.mark.slow  # a second SAC trainer, of the parallel settings (ours)
 def test_mirror_augment_changes_the_updates_not_the_data(parallel_states):
     """``mirror_augment`` acts on the sampled batches only: from the same key the buffer holds
     the same random steps and the same first vector step of the iteration (acted before any

@@ -75,6 +75,9 @@ print(json.dumps({"rolled": rolled, "unrolled": draws(),
 """
 
 
+# Slow tier: two subprocesses compile a turbulent flight under both lowerings (the known answers
+# above check the unrolled hash in the fast tier).
+@pytest.mark.slow
 @pytest.mark.parametrize("x64", ["0", "1"])
 def test_the_unrolled_lowering_keeps_every_random_bit(x64):
     """JAX's own (rolled) lowering and ours give the same draws, splits and a turbulent flight's

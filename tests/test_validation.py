@@ -21,6 +21,9 @@ from validation.jsbsim_rng import JSBSimNormals, turbulence_normals
 from validation.runner import STATES, fly_jax, load_x8, make_plan, start_jsbsim
 from validation.scenarios import KINDS, VARIANTS, Scenario, scenarios, variant_params
 
+# Slow tier: the JSBSim validation (tests/conftest.py)
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
