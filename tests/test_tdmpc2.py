@@ -9,12 +9,12 @@ import pytest
 from x8jax import AttitudeEnv, make_params
 from x8jax.agents import registry, tdmpc2
 from x8jax.agents.common import run_training
-from x8jax.agents.tdmpc2 import world_model as wm
+from x8jax.agents.tdmpc2 import losses, world_model as wm
 from x8jax.agents.tdmpc2.config import heuristic_discount
 from x8jax.agents.tdmpc2.losses import running_scale
 from x8jax.agents.tdmpc2.planner import held, initial_mean, plan, planner_policy
-from x8jax.agents.tdmpc2.train import (empty_replay, env_step, init_state, make_optimizers,
-                                       sample_batch)
+from x8jax.agents.tdmpc2.train import (collect_actions, empty_replay, env_step, init_state,
+                                       make_optimizers, sample_batch)
 from x8jax.env import ACTION_SIZE, OBS_NAMES, OBS_SIZE
 from x8jax.policies import Policy
 
@@ -314,6 +314,28 @@ def test_environments_step_as_one_batch_holding_each_action():
     assert float(jnp.abs(plan_mean[1]).max()) == 0.0 and float(plan_mean[2].min()) == 1.0
 
 
+def test_collection_plans_each_environment_or_samples_the_prior():
+    """``collect_with="planner"`` (the reference's) acts each environment's exploring plan and
+    carries its mean; ``"prior"`` (ours) acts a sample of the prior at each observation, no
+    plan, and keeps the warm starts as they were."""
+    planner = TINY.replace(num_envs=4)
+    prior = planner.replace(collect_with="prior")
+    env, params = AttitudeEnv(), make_params("nominal")
+    state = init_state(planner, make_optimizers(planner), env, params, jax.random.PRNGKey(0))
+    state = state.replace(plan_mean=jnp.full_like(state.plan_mean, 0.5))
+    key = jax.random.PRNGKey(1)
+    act = jax.jit(lambda c: collect_actions(c, wm.model_functions(c), state, key),
+                  static_argnums=0)
+    sampled, kept = act(prior)
+    z = wm.encode(prior, state.params, state.obs)
+    expected = wm.policy_prior(prior, state.params["policy"], z, key).action
+    np.testing.assert_allclose(sampled, expected, rtol=1e-5, atol=1e-7)  # jit against eager
+    np.testing.assert_array_equal(kept, state.plan_mean)
+    planned, means = act(planner)
+    assert planned.shape == (4, ACTION_SIZE) and not np.allclose(planned, sampled)
+    assert not np.allclose(means, state.plan_mean)  # the plans' means, for the next warm start
+
+
 def test_sampled_windows_follow_one_environment_each():
     config = TINY.replace(num_envs=2, buffer_size=40, batch_size=256)
     t = jnp.arange(20.0)[:, None] + jnp.array([0.0, 100.0])  # environment 1 is offset by 100
@@ -384,6 +406,32 @@ def test_replayed_batch_starts_at_o0_then_holds_the_true_next_observations():
                                   np.tile([1.0, 1.0, 0.0], (int(starts_at_4.sum()), 1)))
 
 
+def test_n_step_targets_sum_the_rewards_inside_the_episode_then_bootstrap():
+    """td_steps 3 over a window of horizon 3 + 2 steps whose episode ends at step 2: step 0
+    sums r0..r2 and bootstraps at z3 with gamma^3; steps 1 and 2 are cut at the end and
+    bootstrap at z3 too (gamma^2, gamma^1). td_steps 1 is r_t + gamma Q(z_{t+1})."""
+    config, batch = TINY.replace(td_steps=3), 4
+    params = wm.init_params(config, jax.random.PRNGKey(0), OBS_SIZE, ACTION_SIZE)
+    next_z = wm.encode(config, params, jax.random.normal(jax.random.PRNGKey(1), (5, batch,
+                                                                                   OBS_SIZE)))
+    reward = jnp.arange(1.0, 6.0)[:, None] * jnp.ones((1, batch))
+    mask = jnp.array([1.0, 1.0, 1.0, 0.0, 0.0])[:, None] * jnp.ones((1, batch))
+    key = jax.random.PRNGKey(2)
+    targets = jax.jit(lambda c, z, r, m: losses.td_targets(c, params, params["q"], z, r, m, key),
+                      static_argnums=0)
+    one_step = config.replace(td_steps=1)
+    # Q at z_t with step t's draws (prior action, heads): no reward, no step, discount 1.
+    q_at = lambda z: np.asarray(targets(one_step, z, jnp.zeros((3, batch)), jnp.zeros((3, batch))))
+    at_z3 = q_at(jnp.broadcast_to(next_z[2], next_z.shape))
+    g = config.gamma
+    three = np.asarray(targets(config, next_z, reward, mask))
+    np.testing.assert_allclose(three[0], 1 + 2 * g + 3 * g ** 2 + g ** 3 * at_z3[0], rtol=1e-5)
+    np.testing.assert_allclose(three[1], 2 + 3 * g + g ** 2 * at_z3[1], rtol=1e-5)
+    np.testing.assert_allclose(three[2], 3 + g * at_z3[2], rtol=1e-5)
+    one = np.asarray(targets(one_step, next_z, reward[:3], mask[:3]))
+    np.testing.assert_allclose(one, reward[:3] + g * q_at(next_z[:3]), rtol=1e-5)
+
+
 def test_presets_round_trip_and_the_registry_applies_variants():
     assert tdmpc2.TDMPC2Config.preset("paper") == tdmpc2.TDMPC2Config()
     quick = tdmpc2.TDMPC2Config.preset("quick", caps_coef=0.05)
@@ -436,6 +484,11 @@ def test_bad_settings_are_rejected_with_the_allowed_values():
     with pytest.raises(ValueError,
                        match="eval_action 'best' must be one of \\['elite', 'mean', 'prior'\\]"):
         ALGORITHM.config("tiny", eval_action="best")
+    with pytest.raises(ValueError,
+                       match="collect_with 'mpc' must be one of \\['planner', 'prior'\\]"):
+        ALGORITHM.config("tiny", collect_with="mpc")
+    with pytest.raises(ValueError, match="horizon \\+ td_steps - 1 = 12 steps"):
+        ALGORITHM.config("tiny", td_steps=10, buffer_size=12)
 
 
 def test_variants_change_what_they_should():
@@ -449,7 +502,9 @@ def test_variants_change_what_they_should():
 # ---------------------------------------------------------------- training (one shared budget)
 
 # Seed steps, the burst and a few planned steps, in iterations of 5: 100 + 100 + 1.
-TRAIN_CONFIG = TINY.replace(total_steps=505, seed_steps=500, buffer_size=4000)
+# 2-step value targets (ours): the training tests then run the n-step path, whose 1-step case
+# (the reference's) `test_n_step_targets_...` checks against r + gamma Q.
+TRAIN_CONFIG = TINY.replace(total_steps=505, seed_steps=500, buffer_size=4000, td_steps=2)
 BURST = range(100, 200)
 
 

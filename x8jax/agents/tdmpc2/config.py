@@ -31,6 +31,10 @@ EVAL_ACTIONS = ("elite", "mean", "prior")
 # sequence, so that with a small max_std the search stays near the prior (docs/tdmpc2.md).
 PLAN_STARTS = ("shifted", "prior")
 
+# What acts while training: "planner", the reference's exploring MPPI plan, or "prior" (ours),
+# an action sampled from the policy prior, which skips the plan (the evaluation still plans).
+COLLECTORS = ("planner", "prior")
+
 # The planner's four sizes, its search radius and its start; each has an evaluation twin named
 # "eval_" + it.
 PLANNER_FIELDS = ("num_samples", "num_elites", "num_pi_trajs", "iterations", "max_std",
@@ -105,6 +109,8 @@ class TDMPC2Config(PresetConfig):
     num_envs: int = 1  # environments per seed, stepped and planned for as one batch
     updates_per_step: int = 1  # updates per vector step (update-to-data ratio x num_envs)
     action_repeat: int = 1  # frames each planned action is held; the model learns k-frame steps
+    td_steps: int = 1  # n-step value targets (1: the reference's one-step target)
+    collect_with: str = "planner"  # one of COLLECTORS: what acts while training
 
     PRESETS = {
         # The paper's Table 5 with the 5M model, as its code ran it: the defaults above
@@ -162,6 +168,11 @@ class TDMPC2Config(PresetConfig):
             return heuristic_discount(self.episode_length // self.action_repeat)
         return float(self.discount)
 
+    @property
+    def window(self) -> int:
+        """Steps of each replayed window: the model's horizon, and the n-step targets' reach."""
+        return self.horizon + self.td_steps - 1
+
     def for_evaluation(self) -> "TDMPC2Config":
         """This config with the evaluation planner's settings in the planner's fields."""
         return dataclasses.replace(
@@ -190,7 +201,7 @@ class TDMPC2Config(PresetConfig):
 
     def validate(self) -> None:
         check_positive(self, "horizon", "batch_size", "steps_per_iteration", "episode_length",
-                       "num_envs", "updates_per_step", "action_repeat", "num_samples",
+                       "num_envs", "updates_per_step", "action_repeat", "td_steps", "num_samples",
                        "iterations", "eval_num_samples", "eval_iterations", "simnorm_dim")
         if self.latent_dim % self.simnorm_dim:
             raise ValueError(f"latent_dim {self.latent_dim} must be a multiple of simnorm_dim "
@@ -212,6 +223,9 @@ class TDMPC2Config(PresetConfig):
             if start not in PLAN_STARTS:
                 raise ValueError(f"{prefix}plan_start {start!r} must be one of "
                                  f"{list(PLAN_STARTS)}")
+        if self.collect_with not in COLLECTORS:
+            raise ValueError(f"collect_with {self.collect_with!r} must be one of "
+                             f"{list(COLLECTORS)}")
         if self.eval_action not in EVAL_ACTIONS:
             raise ValueError(f"eval_action {self.eval_action!r} must be one of "
                              f"{list(EVAL_ACTIONS)}")
@@ -234,7 +248,7 @@ class TDMPC2Config(PresetConfig):
                 f"steps_per_iteration x num_envs x action_repeat = {self.steps_per_iteration} x "
                 f"{self.num_envs} x {self.action_repeat} = {per_iteration} must divide "
                 f"seed_steps = {self.seed_steps} and total_steps = {self.total_steps}")
-        if self.buffer_size // self.num_envs < self.horizon + 1:
-            raise ValueError(f"buffer_size {self.buffer_size} must hold more than horizon "
-                             f"{self.horizon} steps of each of num_envs {self.num_envs} "
-                             f"environments")
+        if self.buffer_size // self.num_envs < self.window + 1:
+            raise ValueError(f"buffer_size {self.buffer_size} must hold more than horizon + "
+                             f"td_steps - 1 = {self.window} steps of each of num_envs "
+                             f"{self.num_envs} environments")

@@ -4,7 +4,9 @@ World model (encoder, dynamics, reward, Q heads): from z_0 = enc(o_0) roll z_{t+
 a_t) and regress, weighted by rho^t and divided by H: consistency of z_{t+1} with enc(o_{t+1})
 (no gradient), reward two-hot cross-entropy, and for every Q head the cross-entropy against
 r_t + gamma min(two random target heads)(next_z_t, pi(next_z_t)); total = 20 consistency +
-0.1 reward + 0.1 value / num_q.
+0.1 reward + 0.1 value / num_q. With ``td_steps`` n > 1 (ours) the value target is the n-step
+one, sum_k<n gamma^k r_{t+k} + gamma^n min Q(z_{t+n}, pi), cut at an episode end; the batch's
+windows then run n - 1 steps past the horizon.
 
 Policy prior: on the rolled latents (no gradient), maximise Q/S - entropy_coef log pi, where Q is
 the mean of two random heads, log pi the prior's log-probability with its Gaussian part scaled by
@@ -29,21 +31,34 @@ from x8jax.agents.tdmpc2.config import TDMPC2Config
 
 
 class Batch(NamedTuple):
-    obs: jnp.ndarray  # (H + 1, B, obs): o_0 and the true next observation of each step
-    action: jnp.ndarray  # (H, B, A)
-    reward: jnp.ndarray  # (H, B)
-    mask: jnp.ndarray  # (H, B) 1 while the step belongs to the episode of step 0
+    """Windows of W = horizon + td_steps - 1 steps (the model rolls the first horizon)."""
+    obs: jnp.ndarray  # (W + 1, B, obs): o_0 and the true next observation of each step
+    action: jnp.ndarray  # (W, B, A)
+    reward: jnp.ndarray  # (W, B)
+    mask: jnp.ndarray  # (W, B) 1 while the step belongs to the episode of step 0
 
 
 def rho_weights(config: TDMPC2Config, length: int, dtype):
     return jnp.power(jnp.asarray(config.rho, dtype), jnp.arange(length, dtype=dtype))
 
 
-def td_targets(config: TDMPC2Config, params, target_q, next_z, reward, key):
-    """r + gamma min(two random target heads)(next_z, a ~ pi(next_z)); episodes never terminate."""
+def td_targets(config: TDMPC2Config, params, target_q, next_z, reward, mask, key):
+    """(H, B) targets of the first H steps: the discounted rewards of up to ``td_steps`` steps
+    inside the episode, then gamma^m min(two random target heads)(z, a ~ pi(z)) at the latent
+    after the m-th (episodes never terminate: truncation always bootstraps)."""
     k_pi, k_heads = jax.random.split(key)
-    action = wm.policy_prior(config, params["policy"], next_z, k_pi).action
-    return reward + config.gamma * wm.q_pair(config, target_q, next_z, action, k_heads).min(0)
+    horizon = config.horizon
+    returns, discount = jnp.zeros_like(reward[:horizon]), jnp.ones_like(reward[:horizon])
+    steps = jnp.zeros(returns.shape, jnp.int32)
+    for k in range(config.td_steps):  # mask is 1 up to the window's first episode end
+        live = mask[k:k + horizon]
+        returns = returns + discount * live * reward[k:k + horizon]
+        discount = discount * jnp.where(live > 0, config.gamma, 1.0)
+        steps = steps + (live > 0)
+    last = jnp.arange(horizon)[:, None] + jnp.maximum(steps, 1) - 1
+    z = jnp.take_along_axis(next_z, last[..., None], axis=0)
+    action = wm.policy_prior(config, params["policy"], z, k_pi).action
+    return returns + discount * wm.q_pair(config, target_q, z, action, k_heads).min(0)
 
 
 def world_model_loss(model_params, policy_params, target_q, batch: Batch, config: TDMPC2Config,
@@ -51,10 +66,14 @@ def world_model_loss(model_params, policy_params, target_q, batch: Batch, config
     """(total, (latents (H + 1, B, L), per-term losses)) of the world model's parameters."""
     k_td, k_dropout = jax.random.split(key)
     params = {**model_params, "policy": policy_params}
-    horizon, dtype = batch.action.shape[0], batch.reward.dtype
+    horizon, dtype = config.horizon, batch.reward.dtype
     rho = rho_weights(config, horizon, dtype)
-    next_z = jax.lax.stop_gradient(wm.encode(config, params, batch.obs[1:]))
-    td = jax.lax.stop_gradient(td_targets(config, params, target_q, next_z, batch.reward, k_td))
+    next_z_all = jax.lax.stop_gradient(wm.encode(config, params, batch.obs[1:]))
+    td = jax.lax.stop_gradient(td_targets(config, params, target_q, next_z_all, batch.reward,
+                                          batch.mask, k_td))
+    next_z = next_z_all[:horizon]
+    batch = Batch(obs=batch.obs[:horizon + 1], action=batch.action[:horizon],
+                  reward=batch.reward[:horizon], mask=batch.mask[:horizon])
 
     latents = [wm.encode(config, params, batch.obs[0])]
     for t in range(horizon):  # unrolled: H is small, and it compiles faster than a scan

@@ -8,7 +8,9 @@ paper (all 1 in its settings): ``num_envs`` environments per seed step as one ba
 by one vmapped planner; each vector step is followed by ``updates_per_step`` updates (the burst
 keeps that ratio: ``updates_per_step`` per vector step of the seed phase); ``action_repeat``
 holds each action for k frames, and the stored transition is the k-frame step with the rewards
-summed. The schedule is cut into iterations of ``steps_per_iteration`` vector steps (or as many
+summed; ``collect_with="prior"`` acts a sample of the policy prior instead of a plan
+(`collect_actions`); ``td_steps`` n > 1 replays windows n - 1 steps longer for n-step value
+targets (`losses.td_targets`). The schedule is cut into iterations of ``steps_per_iteration`` vector steps (or as many
 rounds of updates): iterations [0, S) collect random steps, [S, 2S) run the burst, the rest run
 online steps (S = ``seed_steps / env_steps_per_iteration``). ``update(state, index)`` picks the phase from the iteration index with
 `lax.switch`; the index is never batched under `vmap`, so the switch stays a real branch. Every
@@ -71,10 +73,10 @@ def empty_replay(config: TDMPC2Config, dtype) -> ReplayBuffer:
 
 
 def sample_batch(buffer: ReplayBuffer, key, config: TDMPC2Config) -> Batch:
-    """``batch_size`` windows of ``horizon`` steps, each of one environment drawn uniformly:
-    o_0, then each step's true next observation."""
+    """``batch_size`` windows of ``config.window`` steps, each of one environment drawn
+    uniformly: o_0, then each step's true next observation."""
     k_windows, k_envs = jax.random.split(key)
-    window, mask = buffer.sample_sequences(k_windows, config.batch_size, config.horizon)
+    window, mask = buffer.sample_sequences(k_windows, config.batch_size, config.window)
     env = jax.random.randint(k_envs, (config.batch_size,), 0, config.num_envs)
     pick = lambda x: x[:, jnp.arange(config.batch_size), env]  # (H, B, envs, ...) -> (H, B, ...)
     window, mask = jax.tree.map(pick, window), pick(mask)
@@ -178,7 +180,8 @@ def learn(config: TDMPC2Config, optimizers, state: TrainState, key):
     updates, model_opt_state = model_tx.update(grads, state.model_opt_state, model_params)
     model_params = optax.apply_updates(model_params, updates)
     (_, (scale, pi_terms)), pi_grads = jax.value_and_grad(policy_loss, has_aux=True)(
-        params["policy"], model_params["q"], latents, batch.mask, state.scale, config, k_policy)
+        params["policy"], model_params["q"], latents, batch.mask[:config.horizon], state.scale,
+        config, k_policy)
     pi_updates, policy_opt_state = policy_tx.update(pi_grads, state.policy_opt_state,
                                                     params["policy"])
     policy = optax.apply_updates(params["policy"], pi_updates)
@@ -188,6 +191,19 @@ def learn(config: TDMPC2Config, optimizers, state: TrainState, key):
                           model_opt_state=model_opt_state, policy_opt_state=policy_opt_state,
                           scale=scale)
     return state, {"model_loss": total, **terms, **pi_terms}
+
+
+def collect_actions(config: TDMPC2Config, model: wm.ModelFunctions, state: TrainState, key):
+    """What every environment acts while training, (num_envs, A), and the plans' next warm
+    starts: one exploring plan each, batched; with ``collect_with="prior"`` (ours) a sample of
+    the policy prior instead, the warm starts kept."""
+    if config.collect_with == "prior":
+        z = model.encode(state.params, state.obs)
+        return model.prior_action(state.params, z, key), state.plan_mean
+
+    def one(obs, mean, k):
+        return plan(config, model, state.params, obs, mean, k, explore=True)
+    return jax.vmap(one)(state.obs, state.plan_mean, jax.random.split(key, config.num_envs))
 
 
 def flight_metrics(records) -> dict:
@@ -221,15 +237,9 @@ def make_trainer(config: TDMPC2Config, env_params: EnvParams) -> Trainer:
         key, k_update = jax.random.split(state.key)
         return learn(config, optimizers, state.replace(key=key), k_update)
 
-    def plan_all(state: TrainState, key):
-        """One exploring plan per environment, batched: actions and means (num_envs, ...)."""
-        def one(obs, mean, k):
-            return plan(config, model, state.params, obs, mean, k, explore=True)
-        return jax.vmap(one)(state.obs, state.plan_mean, jax.random.split(key, config.num_envs))
-
     def online_step(state: TrainState):
         key, k_plan, k_env = jax.random.split(state.key, 3)
-        action, plan_mean = plan_all(state, k_plan)
+        action, plan_mean = collect_actions(config, model, state, k_plan)
         state, records = env_step(config, env, env_params, state.replace(key=key), action,
                                   plan_mean, k_env)
         state, losses = repeat(burst_update, state, config.updates_per_step)
