@@ -62,6 +62,19 @@ def fly(policy, params, refs, label: str, key, num_targets: int | None = None) -
     return results
 
 
+def set_overrides(parser: argparse.ArgumentParser, config, items) -> dict:
+    """``--set KEY=VALUE`` items as config overrides typed like ``config``'s fields; an
+    unknown key is a parser error listing the fields."""
+    fields, overrides = config_fields(config), {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or key not in fields:
+            parser.error(f"--set {item!r}: expected KEY=VALUE with KEY one of "
+                         f"{', '.join(sorted(fields))}")
+        overrides[key] = typed_value(item, fields[key], text)
+    return overrides
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="small", choices=sorted(tdmpc2.TDMPC2Config.PRESETS))
@@ -95,13 +108,8 @@ def main(argv=None):
     overrides = {k: v for k, v in (("total_steps", args.steps), ("seed_steps", args.seed_steps),
                                    ("steps_per_iteration", args.steps_per_iteration))
                  if v is not None}
-    fields = config_fields(ALGORITHM.config(args.preset, args.variant))
-    for item in args.settings:
-        key, sep, text = item.partition("=")
-        if not sep or key not in fields:
-            parser.error(f"--set {item!r}: expected KEY=VALUE with KEY one of "
-                         f"{', '.join(sorted(fields))}")
-        overrides[key] = typed_value(item, fields[key], text)
+    overrides.update(set_overrides(parser, ALGORITHM.config(args.preset, args.variant),
+                                   args.settings))
     try:
         config = ALGORITHM.config(args.preset, args.variant, **overrides)
     except ValueError as error:
