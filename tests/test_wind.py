@@ -32,15 +32,18 @@ N_CHAINS = 4096
 
 @pytest.fixture(scope="module")
 def long_run():
-    """Severe turbulence filters started at zero and run ~7 u time constants (200 s), vmapped
-    over independent chains: samples of the filters' developed state."""
+    """Severe turbulence filters started at zero and run 100 s, vmapped over independent
+    chains: samples of the filters' developed state. The slowest filter, u's, has a time
+    constant of L_u / V = 526 / 18 = 29 s, so what is left of the zero start's variance deficit,
+    exp(-2 x 100 / 29) = 0.1 %, is far below the tests' sampling tolerances (11 % at 4096
+    chains)."""
     config = milspec(3)
 
     def run(key):
         def one(xi, k):
             return step_turbulence(xi, jax.random.normal(k, (4,)), config, ALTITUDE, AIRSPEED,
                                    SPAN, DT), None
-        return jax.lax.scan(one, jnp.zeros(6), jax.random.split(key, 20000))[0]
+        return jax.lax.scan(one, jnp.zeros(6), jax.random.split(key, 10_000))[0]
 
     xi = jax.jit(jax.vmap(run))(jax.random.split(jax.random.PRNGKey(0), N_CHAINS))
     return config, np.asarray(xi, np.float64)
