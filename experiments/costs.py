@@ -45,8 +45,12 @@ MEASURED = {
     # else running: 851 s in all.
     ("cpu", "sac", "fast"): Cost(4_716, 45.0, 2.5,
                                  "run nominal --algos sac --preset fast, 5 seeds"),
-    ("cpu", "tdmpc2", "fast"): Cost(120, 170.0, 300.0,
-                                    "tdmpc2_train --preset fast, 1 seed, 16k frames"),
+    # 2026-12-24, the fast preset of that day (the prior collects, 8 envs, 5-step targets, 1
+    # refit in evaluation), 2 CPU devices, nothing else running: 1,136 s of training, the
+    # first call at 106 s, 133 s per no-wind evaluation of 5 seeds.
+    ("cpu", "tdmpc2", "fast"): Cost(1_883, 110.0, 135.0,
+                                    "run nominal --algos tdmpc2 --variants avp --preset fast, "
+                                    "5 seeds"),
     ("cpu", "apg", "fast"): Cost(40_000, 320.0, 3.0, "docs/differentiable.md, 5 seeds"),
     ("cpu", "lqr", "any"): Cost(None, 20.0, 0.1, "run nominal --algos lqr"),
     ("cpu", "mppi-oracle", "any"): Cost(None, 60.0, 180.0,

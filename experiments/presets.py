@@ -19,7 +19,7 @@ PRESETS = {
               "description": "the paper's budgets (750k steps) and 5 seeds"},
     # Ours: each agent's setting that reaches its quality fastest on a small machine (SAC's many
     # environments per update, docs/sac.md; TD-MPC2's, docs/tdmpc2.md; PPO's is the paper's).
-    "fast": {"seeds": 5, "seeds_per_controller": {"tdmpc2": 2}, "key_sets": 4,
+    "fast": {"seeds": 5, "key_sets": 4,
              "description": "ours, not the paper's settings: each agent's fast setting"},
 }
 

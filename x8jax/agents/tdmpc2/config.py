@@ -125,22 +125,23 @@ class TDMPC2Config(PresetConfig):
                   "eval_num_samples": 128, "eval_num_elites": 16, "eval_num_pi_trajs": 8,
                   "eval_iterations": 3, "total_steps": 100_000, "seed_steps": 5_000,
                   "buffer_size": 100_000, "batch_size": 64},
-        # Ours: TD-MPC2 as the paper defines it on the `small` model, with 4 environments per
-        # seed planned for as one batch, each action held 2 frames (50 Hz decisions), one
-        # update (batch 128) per vector step of 8 frames, the airspeed centred and scaled, 400k
-        # frames per seed (2 seeds with evaluation: about 51 minutes on a 2-core CPU). It trains
-        # with the paper's planner settings at `small`'s sizes and evaluates with the same sizes
-        # searching near the prior: each plan starts at the prior's deterministic sequence with
-        # std 0.2 (the paper's warm start and std 2 let the search exploit the small model's
-        # errors). Beyond the paper in every one of those settings (docs/tdmpc2.md, "`fast`:
-        # planning near the prior" and "`fast` at 400k frames").
+        # Ours: TD-MPC2 as the paper defines it on the `small` model, with 8 environments per
+        # seed, each action held 2 frames (50 Hz decisions), one update (batch 128) per vector
+        # step of 16 frames, 5-step value targets, the airspeed centred and scaled, 400k frames
+        # per seed. While training the policy prior acts (a sample, no plan); the evaluation
+        # plans with `small`'s sizes and one refit, each plan started at the prior's
+        # deterministic sequence with std 0.2 (the paper's warm start and std 2 let the search
+        # exploit the small model's errors). 5 seeds: nominal 0.0388, hard 0.106, about 50
+        # minutes with evaluation on one core of a 2-core CPU (docs/tdmpc2.md, "Levers on
+        # `fast`"). Beyond the paper in every one of those settings.
         "fast": {"latent_dim": 64, "enc_dim": 64, "mlp_dim": 64, "num_q": 2, "num_samples": 128,
                  "num_elites": 16, "num_pi_trajs": 8, "iterations": 3,
                  "eval_num_samples": 128, "eval_num_elites": 16, "eval_num_pi_trajs": 8,
-                 "eval_iterations": 3, "eval_max_std": 0.2, "eval_plan_start": "prior",
+                 "eval_iterations": 1, "eval_max_std": 0.2, "eval_plan_start": "prior",
                  "total_steps": 400_000, "seed_steps": 8_000,
                  "steps_per_iteration": 125, "buffer_size": 400_000, "batch_size": 128,
-                 "obs_scaling": True, "num_envs": 4, "action_repeat": 2, "updates_per_step": 1},
+                 "obs_scaling": True, "num_envs": 8, "action_repeat": 2, "updates_per_step": 1,
+                 "td_steps": 5, "collect_with": "prior"},
         # The experiments' quick sweep, sized by cost: the planner flies every step of up to 8
         # evaluation sets, so evaluation keeps this small planner. 10k steps are too few to
         # learn this task (docs/tdmpc2.md): pipeline figures only.
