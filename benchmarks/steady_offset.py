@@ -8,7 +8,8 @@ on one no-wind reference set and splits each episode's error by time: the first 
 ``--hold-from``, and the rest, where the target is held. In the held part the error is split
 again into each episode's mean (the steady offset) and the spread around it, and the RMSE is
 recomputed with the offset removed: what the controller would fly with integral action
-(docs/tdmpc2.md, "Where `fast` loses to the PID"). A second line per controller splits by the
+(docs/results/2026-12-21-tdmpc2-log.md, "Where `fast` loses to the PID"). A second line per
+controller splits by the
 target's side (roll target right or left). The airframe and the task are symmetric, so the
 sides differ only by their targets, which the PID's line shows, and by the controller
 (docs/sac.md, "Hard's gap by side").

@@ -51,7 +51,8 @@ MEASURED = {
     ("cpu", "tdmpc2", "fast"): Cost(1_883, 110.0, 135.0,
                                     "run nominal --algos tdmpc2 --variants avp --preset fast, "
                                     "5 seeds"),
-    ("cpu", "apg", "fast"): Cost(40_000, 320.0, 3.0, "docs/differentiable.md, 5 seeds"),
+    ("cpu", "apg", "fast"): Cost(40_000, 320.0, 3.0,
+                                 "docs/results/2026-12-22-differentiable.md, 5 seeds"),
     ("cpu", "lqr", "any"): Cost(None, 20.0, 0.1, "run nominal --algos lqr"),
     ("cpu", "mppi-oracle", "any"): Cost(None, 60.0, 180.0,
                                         "paper planner, 25 targets x 2000 steps per setting"),

@@ -132,8 +132,9 @@ class TDMPC2Config(PresetConfig):
         # plans with `small`'s sizes and one refit, each plan started at the prior's
         # deterministic sequence with std 0.2 (the paper's warm start and std 2 let the search
         # exploit the small model's errors). 5 seeds: nominal 0.0388, hard 0.106, about 50
-        # minutes with evaluation on one core of a 2-core CPU (docs/tdmpc2.md, "Levers on
-        # `fast`"). Beyond the paper in every one of those settings.
+        # minutes with evaluation on one core of a 2-core CPU
+        # (docs/results/2026-12-24-tdmpc2-levers.md). Beyond the paper in every one of those
+        # settings.
         "fast": {"latent_dim": 64, "enc_dim": 64, "mlp_dim": 64, "num_q": 2, "num_samples": 128,
                  "num_elites": 16, "num_pi_trajs": 8, "iterations": 3,
                  "eval_num_samples": 128, "eval_num_elites": 16, "eval_num_pi_trajs": 8,

@@ -10,9 +10,10 @@ keeps that ratio: ``updates_per_step`` per vector step of the seed phase); ``act
 holds each action for k frames, and the stored transition is the k-frame step with the rewards
 summed; ``collect_with="prior"`` acts a sample of the policy prior instead of a plan
 (`collect_actions`); ``td_steps`` n > 1 replays windows n - 1 steps longer for n-step value
-targets (`losses.td_targets`). The schedule is cut into iterations of ``steps_per_iteration`` vector steps (or as many
-rounds of updates): iterations [0, S) collect random steps, [S, 2S) run the burst, the rest run
-online steps (S = ``seed_steps / env_steps_per_iteration``). ``update(state, index)`` picks the phase from the iteration index with
+targets (`losses.td_targets`). The schedule is cut into iterations of ``steps_per_iteration``
+vector steps (or as many rounds of updates): iterations [0, S) collect random steps, [S, 2S) run
+the burst, the rest run online steps (S = ``seed_steps / env_steps_per_iteration``).
+``update(state, index)`` picks the phase from the iteration index with
 `lax.switch`; the index is never batched under `vmap`, so the switch stays a real branch. Every
 random draw comes from the key carried in the state, split once per step or update, so the host
 loop's chunking (`common.run_training`) does not change the result.
