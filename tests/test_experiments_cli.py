@@ -49,7 +49,30 @@ def test_dry_run_lists_the_pid_evaluations(capsys):
     assert out.count("/") >= 19 * 2
 
 
-def test_run_pid_writes_summary_and_rerun_skips(tmp_path, capsys):
+def test_run_pid_on_the_no_wind_sets_writes_summary_and_rerun_skips(tmp_path, capsys):
+    out_dir = tmp_path / "pid"
+    args = ["run", "nominal", "--algos", "pid", "--out", str(out_dir)]
+    assert main(args) == 0
+    records = json.loads((out_dir / "summary.json").read_text())
+    assert [(r["scenario"], r["level"], r["refs"]) for r in records] == [
+        ("nominal", "off", refs) for refs in ("easy", "medium", "hard")]
+    assert all(RECORD_KEYS <= set(r) for r in records)
+    easy = records[0]
+    assert easy["paper_rmse"] == 0.0229 and easy["rmse"] == pytest.approx(0.0229, rel=0.1)
+    assert "0.0229" in (out_dir / "summary.md").read_text()
+    assert "Tables 5 and 6" in (out_dir / "summary.md").read_text()
+    csv_lines = (out_dir / "summary.csv").read_text().splitlines()
+    assert len(csv_lines) == 4 and csv_lines[0].startswith("controller,variant")
+    png = out_dir / "figures" / "pid_base_nominal_off_hard_0.png"
+    assert png.stat().st_size > 10_000
+    capsys.readouterr()
+    assert main(args) == 0
+    assert "skipped" in capsys.readouterr().out
+    assert json.loads((out_dir / "summary.json").read_text()) == records
+
+
+@pytest.mark.slow  # 19 evaluations of the whole protocol; the no-wind test above is the fast one
+def test_run_pid_evaluates_every_wind_setting_and_draws_the_bars(tmp_path):
     out_dir = tmp_path / "pid"
     assert main(["run", "pid", "--out", str(out_dir)]) == 0
     records = json.loads((out_dir / "summary.json").read_text())
@@ -57,19 +80,10 @@ def test_run_pid_writes_summary_and_rerun_skips(tmp_path, capsys):
     assert all(RECORD_KEYS <= set(r) for r in records)
     assert {(r["scenario"], r["level"], r["refs"]) for r in records} >= {
         ("nominal", "off", "hard"), ("turbulence", "severe", "medium"), ("gusts", "light", "easy")}
-    easy = next(r for r in records if r["scenario"] == "nominal" and r["refs"] == "easy")
-    assert easy["paper_rmse"] == 0.0229 and easy["rmse"] == pytest.approx(0.0229, rel=0.1)
-    assert "0.0229" in (out_dir / "summary.md").read_text()
-    assert "Tables 5 and 6" in (out_dir / "summary.md").read_text()
-    csv_lines = (out_dir / "summary.csv").read_text().splitlines()
-    assert len(csv_lines) == 20 and csv_lines[0].startswith("controller,variant")
+    assert len((out_dir / "summary.csv").read_text().splitlines()) == 20
     pngs = {p.name for p in (out_dir / "figures").glob("*.png")}
-    assert {"turbulence_bars.png", "gusts_bars.png", "pid_base_nominal_off_hard_0.png"} <= pngs
+    assert {"turbulence_bars.png", "gusts_bars.png"} <= pngs
     assert all((out_dir / "figures" / p).stat().st_size > 10_000 for p in pngs)
-    capsys.readouterr()
-    assert main(["run", "pid", "--out", str(out_dir)]) == 0
-    assert "skipped" in capsys.readouterr().out
-    assert json.loads((out_dir / "summary.json").read_text()) == records
 
 
 def test_list_gives_runs_and_cost_estimates_per_preset(capsys):

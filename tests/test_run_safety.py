@@ -11,6 +11,7 @@ import shlex
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -109,6 +110,46 @@ def measured(out) -> dict:
             for r in json.loads((out / "summary.json").read_text())}
 
 
+@pytest.fixture
+def wait_algorithm():
+    """The waiting algorithm, registered for one test only."""
+    register_wait()
+    yield
+    registry.REGISTRY.pop("wait")
+
+
+def test_sigterm_mid_training_stops_after_the_chunk_and_the_same_command_resumes(
+        tmp_path, capsys, wait_algorithm):
+    """In this process (its programs compile once): a SIGTERM while a sweep trains makes
+    `main` return 143 after a saved chunk, naming what it kept and the command; that command
+    resumes there and ends with the uninterrupted sweep's records. The test below runs the
+    same in subprocesses, for the process's real exit status."""
+    whole, stopped = tmp_path / "whole", tmp_path / "stopped"
+    sweep = lambda out: ["run", "nominal", "--algos", "wait", "--preset", "tiny", "--out",
+                         str(out)]
+    assert main(sweep(whole)) == 0
+
+    def terminate_once_a_chunk_is_saved():
+        deadline = time.time() + 60
+        while not list(stopped.glob("runs/*/training.npz")) and time.time() < deadline:
+            time.sleep(0.01)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    capsys.readouterr()
+    threading.Thread(target=terminate_once_a_chunk_is_saved, daemon=True).start()
+    assert main(sweep(stopped)) == 143
+    err = capsys.readouterr().err
+    kept = re.search(r"wait/base: training progress at iteration (\d+)/20 in (\S+)", err)
+    assert kept and int(kept[1]) < 20 and Path(kept[2]).exists(), err
+    assert not (stopped / "summary.json").exists()
+    resume = shlex.split(err.rstrip().splitlines()[-1].strip())
+    assert resume[resume.index("run"):] == sweep(stopped)
+    assert main(resume[resume.index("run"):]) == 0
+    assert f"resumed from {kept[2]} at iteration {kept[1]}/20" in capsys.readouterr().out
+    assert measured(stopped) == measured(whole) and len(measured(whole)) == 3
+
+
+@pytest.mark.slow  # three subprocesses; the in-process test above is the fast one
 def test_sigterm_mid_training_keeps_the_progress_and_the_printed_command_resumes(tmp_path):
     """The uninterrupted sweep runs beside the one stopped; the rerun reuses their compiled
     programs (the persistent cache: a rerun in 16 s instead of 22 s, measured)."""
