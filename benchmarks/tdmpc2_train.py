@@ -3,7 +3,7 @@
 ``python -m benchmarks.tdmpc2_train [--preset small] [--variant base] [--seeds 2] [--steps N]
 [--seed-steps N] [--steps-per-iteration N] [--chunk ITERATIONS] [--print-every SECONDS]
 [--refs easy,medium,hard] [--targets N] [--eval-key N] [--untrained] [--set KEY=VALUE ...]
-[--prior] [--checkpoint FILE.npz] [--out FILE.json]``. Prints the host loop's progress
+[--prior] [--checkpoint FILE.npz] [--policy DIR] [--out FILE.json]``. Prints the host loop's progress
 (each line with the rate since the previous one: env-steps/s, or iterations/s in the burst),
 then the no-wind avg RMSE of each reference set per seed and the nominal figure (mean of easy
 and medium), with the time each part took, the machine and its load average; ``--out`` writes
@@ -16,7 +16,9 @@ only changes the planner's samples, so a few keys give the planner's spread.
 to beat; ``--prior`` the trained policy prior alone. ``--set`` overrides any config field
 (``--set eval_action=mean``). ``--checkpoint`` saves the training state after every chunk and
 resumes from it: a finished run's checkpoint flies again without training (for example with
-another evaluation planner).
+another evaluation planner). ``--policy DIR`` flies a policy a sweep saved (``runs/*/policy``)
+instead of training, with ``--set`` applied to its config: the same models under another
+evaluation setting (``--set eval_action=mean``).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from benchmarks.tdmpc2_latency import machine
 from experiments.__main__ import config_fields, typed_value
 from x8jax import evaluate_policy, make_params
 from x8jax.targets import targets_rad
-from x8jax.agents import registry, tdmpc2
+from x8jax.agents import checkpoint, registry, tdmpc2
 from x8jax.agents.common import run_training
 
 ALGORITHM = registry.get("tdmpc2")
@@ -103,8 +105,12 @@ def main(argv=None):
                         help="also fly the trained policy prior alone, tanh(mean)")
     parser.add_argument("--checkpoint", help="save the training state here (.npz) after every "
                         "chunk, and resume from it")
+    parser.add_argument("--policy", help="fly this saved TD-MPC2 policy (a sweep's "
+                        "runs/.../policy) instead of training; --set changes its config")
     parser.add_argument("--out", help="write the figures to this JSON file")
     args = parser.parse_args(argv)
+    if args.policy:
+        return fly_saved(parser, args)
     overrides = {k: v for k, v in (("total_steps", args.steps), ("seed_steps", args.seed_steps),
                                    ("steps_per_iteration", args.steps_per_iteration))
                  if v is not None}
@@ -161,6 +167,34 @@ def main(argv=None):
     record["load_average_end"] = os.getloadavg()
     print(f"evaluation {record['eval_seconds']:.0f} s; load average at the end "
           f"{record['load_average_end'][0]:.1f}", flush=True)
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(record, f, indent=1, default=float)
+        print(f"wrote {args.out}")
+
+
+def fly_saved(parser: argparse.ArgumentParser, args) -> None:
+    """``--policy``: the saved models flown on ``--refs`` with ``--set`` applied to their
+    config (the planner's evaluation settings, say); prints, and writes ``--out``."""
+    saved = checkpoint.load_policy(args.policy)
+    if not isinstance(saved.config, tdmpc2.TDMPC2Config):
+        parser.error(f"--policy {args.policy}: a {type(saved.config).__name__} policy, not a "
+                     "TD-MPC2 one")
+    try:
+        config = saved.config.replace(**set_overrides(parser, saved.config, args.settings))
+    except ValueError as error:
+        parser.error(str(error))
+    refs = [r for r in args.refs.split(",") if r]
+    eval_key = jax.random.PRNGKey(args.eval_key)
+    record = {"policy": args.policy, "config": config.to_dict(), "eval_key": args.eval_key,
+              "machine": machine(), "jax": jax.__version__,
+              "load_average_start": os.getloadavg(),
+              "trained": fly(tdmpc2.evaluation_policy(config), saved.params, refs, "saved",
+                             eval_key, args.targets)}
+    if args.prior:
+        record["prior"] = fly(tdmpc2.prior_policy(config), saved.params, refs, "prior alone",
+                              eval_key, args.targets)
+    record["load_average_end"] = os.getloadavg()
     if args.out:
         with open(args.out, "w") as f:
             json.dump(record, f, indent=1, default=float)
