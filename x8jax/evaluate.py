@@ -37,14 +37,24 @@ class Trajectory:
     out_of_bounds: jnp.ndarray  # (..,) True on the step it left them
 
 
+def trajectory_record(obs, state, action, info, alive) -> Trajectory:
+    """A step's `Trajectory` entry from the step's observation, new state, action and info,
+    and whether the episode was still in bounds before it."""
+    return Trajectory(attitude=obs[:2], target=state.target, surfaces=info["surfaces"],
+                      action=action, alive=alive, out_of_bounds=info["out_of_bounds"] & alive)
+
+
 def rollout_episode(policy: Policy, policy_params, env_params: EnvParams, key, num_steps: int,
-                    env: AttitudeEnv = AttitudeEnv(), normals=None, turbulence=None):
-    """One episode of ``num_steps`` steps (no auto-reset): (the state it ended in, Trajectory).
+                    env: AttitudeEnv = AttitudeEnv(), normals=None, turbulence=None,
+                    record=trajectory_record):
+    """One episode of ``num_steps`` steps (no auto-reset): (the state it ended in, the records).
 
     It ends on its last step or on the step that left its bounds; steps after an exit are flown
     on but masked. ``normals`` (num_steps, 4) drive the turbulence instead of draws from ``key``,
     and ``turbulence`` (6,) is the filter state to start from (see `AttitudeEnv.reset`): what a
-    replay of given random numbers needs.
+    replay of given random numbers needs. ``record`` makes each step's entry from
+    ``(obs, state, action, info, alive)``: a `Trajectory` by default, more for a replay
+    (`x8jax.flight.flight_record`).
     """
     key_reset, key_policy, key_steps = jax.random.split(key, 3)
     obs, state = env.reset(key_reset, env_params, turbulence)
@@ -58,9 +68,8 @@ def rollout_episode(policy: Policy, policy_params, env_params: EnvParams, key, n
         obs, state, _, _, truncated, info = env.step_env(k_env, state, action, env_params,
                                                          step_normals)
         end = jax.tree.map(lambda new, old: jnp.where(alive, new, old), state, end)
-        record = Trajectory(attitude=obs[:2], target=state.target, surfaces=info["surfaces"],
-                            action=action, alive=alive, out_of_bounds=info["out_of_bounds"] & alive)
-        return (obs, state, end, policy_state, alive & ~info["out_of_bounds"]), record
+        entry = record(obs, state, action, info, alive)
+        return (obs, state, end, policy_state, alive & ~info["out_of_bounds"]), entry
 
     carry = (obs, state, state, policy_state, jnp.asarray(True))
     xs = (jax.random.split(key_steps, num_steps), normals)
@@ -69,17 +78,19 @@ def rollout_episode(policy: Policy, policy_params, env_params: EnvParams, key, n
 
 
 def rollout(policy: Policy, policy_params, env_params: EnvParams, key, num_steps: int,
-            env: AttitudeEnv = AttitudeEnv(), normals=None, turbulence=None) -> Trajectory:
-    """The Trajectory of `rollout_episode`."""
+            env: AttitudeEnv = AttitudeEnv(), normals=None, turbulence=None,
+            record=trajectory_record) -> Trajectory:
+    """The records (a Trajectory by default) of `rollout_episode`."""
     return rollout_episode(policy, policy_params, env_params, key, num_steps, env, normals,
-                           turbulence)[1]
+                           turbulence, record)[1]
 
 
 def rollout_targets(policy: Policy, policy_params, env_params: EnvParams, targets, key,
-                    num_steps: int) -> Trajectory:
+                    num_steps: int, record=trajectory_record) -> Trajectory:
     """Episodes flying each of ``targets`` (n, 2) [rad], vmapped: shapes (n, steps, ...)."""
     def one(target, k):
-        return rollout(policy, policy_params, fixed_target(env_params, target), k, num_steps)
+        return rollout(policy, policy_params, fixed_target(env_params, target), k, num_steps,
+                       record=record)
     keys = jax.random.split(key, targets.shape[0])
     return jax.vmap(one)(jnp.asarray(targets, env_params.target_low.dtype), keys)
 
@@ -127,14 +138,14 @@ def make_evaluate(policy: Policy, num_steps: int = 2000):
 
 
 @functools.lru_cache(maxsize=None)
-def make_first_seed_rollout(policy: Policy, num_steps: int = 2000):
+def make_first_seed_rollout(policy: Policy, num_steps: int = 2000, record=trajectory_record):
     """A jitted ``rollout(policy_params_batch, env_params, targets, key) -> Trajectory``: the
     first seed of the batch flying each of ``targets``, as `rollout_targets` (the figures'
-    trajectories). One program, cached per policy: flown eagerly, the reset alone compiled
-    about 40 programs of one operation each."""
+    trajectories; ``record`` as there). One program, cached per policy: flown eagerly, the
+    reset alone compiled about 40 programs of one operation each."""
     def first_seed(policy_params_batch, env_params, targets, key):
         params = jax.tree.map(lambda x: x[0], policy_params_batch)
-        return rollout_targets(policy, params, env_params, targets, key, num_steps)
+        return rollout_targets(policy, params, env_params, targets, key, num_steps, record)
 
     return jax.jit(first_seed)
 

@@ -32,6 +32,14 @@ finished episode's last observation and info where ``info["_final_obs"]`` is Tru
 Gymnasium's SyncVectorEnv gives them in that mode.
 
 Observations are float32 (also under ``jax_enable_x64``) with `observation_bounds`.
+
+Rendering (the single env): ``render_mode="rgb_array"`` makes ``render()`` return the current
+frame of the episode so far (`x8jax.render`: attitude indicator with the target, roll and pitch
+traces with the ±5 deg band, surfaces, wind) as uint8 (368, 720, 3), so
+``gymnasium.wrappers.RecordVideo`` records it; ``"human"`` shows each step's frame in a
+matplotlib window where a display exists (else a clear error at construction). A rendering env
+records each step's `x8jax.flight.FlightRecord` entry on the host by one more small jitted
+call; without a render mode nothing is recorded.
 """
 
 from __future__ import annotations
@@ -46,7 +54,9 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from x8jax import render
 from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
+from x8jax.flight import flight_record
 from x8jax.gymnax_env import observation_bounds
 from x8jax.scenarios import MIX_SCENARIOS, SCENARIOS, make_params
 from x8jax.wind import LEVELS
@@ -138,6 +148,16 @@ def vector_step(key, state, actions, params):
     return (key, *jax.vmap(_ENV.step, in_axes=(0, 0, 0, None))(keys, state, actions, params))
 
 
+@jax.jit
+def reset_record(obs, state):
+    """The `x8jax.flight.FlightRecord` entry of a reset (the surfaces at rest, no action)."""
+    info = {"surfaces": state.sim.actuators.surfaces, "out_of_bounds": jnp.asarray(False)}
+    return flight_record(obs, state, jnp.zeros_like(state.last_action), info, jnp.asarray(True))
+
+
+step_record = jax.jit(flight_record)
+
+
 def _seed_key(seed: int | None, np_random: np.random.Generator, key):
     """The key after a reset with ``seed`` (None: keep ``key``, or draw one from ``np_random``)."""
     if seed is not None:
@@ -167,18 +187,62 @@ class AttitudeGymEnv(gymnasium.Env):
     ``scenario``/``level``/``**overrides`` go to `make_params`; ``params`` replaces them.
     """
 
-    metadata = {"render_modes": [], "render_fps": 100}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 100}
 
     def __init__(self, scenario: str = "nominal", level: str = "off",
                  params: EnvParams | None = None, render_mode: str | None = None, **overrides):
-        if render_mode is not None:
-            raise ValueError(f"render_mode {render_mode!r} is not supported (no rendering)")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r} is not supported; choose one of "
+                             f"{self.metadata['render_modes']} or None")
+        if render_mode == "human":
+            render.check_display()
         self.params = resolve_params(scenario, level, params, overrides)
         self.observation_space = observation_space(self.params)
         self.action_space = action_space()
-        self.render_mode = None
+        self.render_mode = render_mode
         self._key = None
         self._state = None
+        self._history, self._recorded = None, 0  # the episode's FlightRecord buffers
+        self._renderer, self._window = None, None
+
+    def _record(self, entry) -> None:
+        """Append a step's entry to the episode's host buffers (allocated for max_steps + 1)."""
+        entry = jax.device_get(entry)
+        if self._recorded == 0:
+            size = int(self.params.max_steps) + 1
+            self._history = jax.tree.map(lambda x: np.zeros((size,) + np.shape(x),
+                                                            np.asarray(x).dtype), entry)
+        jax.tree.map(lambda buffer, x: buffer.__setitem__(self._recorded, x), self._history,
+                     entry)
+        self._recorded += 1
+        if self.render_mode == "human":
+            self.render()
+
+    def render(self):
+        """The episode's frame so far (``"rgb_array"``), or shown in a window (``"human"``)."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() without a render_mode: give render_mode="
+                                  "'rgb_array' or 'human' to gymnasium.make")
+            return None
+        if self._recorded == 0:
+            raise gymnasium.error.ResetNeeded("call reset before render")
+        if self._renderer is None:
+            dt = float(self.params.dt)
+            self._renderer = render.FlightRenderer(dt * int(self.params.max_steps), dt,
+                                                   first_step=0)
+        n = self._recorded
+        frame = self._renderer.frame(jax.tree.map(lambda b: b[:n], self._history), n - 1)
+        if self.render_mode == "human":
+            if self._window is None:
+                self._window = render.Window(self.metadata["render_fps"])
+            self._window.show(frame)
+            return None
+        return frame
+
+    def close(self):
+        if self._window is not None:
+            self._window.close()
+        super().close()
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -186,13 +250,19 @@ class AttitudeGymEnv(gymnasium.Env):
             raise ValueError(f"reset takes no options, got {sorted(options)}")
         self._key = _seed_key(seed, self.np_random, self._key)
         self._key, obs, self._state = single_reset(self._key, self.params)
+        if self.render_mode is not None:
+            self._recorded = 0
+            self._record(reset_record(obs, self._state))
         return np.array(obs, np.float32), {}
 
     def step(self, action):
         if self._state is None:
             raise gymnasium.error.ResetNeeded("call reset before step")
+        action = _action(action, (ACTION_SIZE,))
         self._key, obs, self._state, reward, terminated, truncated, info = single_step(
-            self._key, self._state, _action(action, (ACTION_SIZE,)), self.params)
+            self._key, self._state, action, self.params)
+        if self.render_mode is not None and self._recorded <= int(self.params.max_steps):
+            self._record(step_record(obs, self._state, action, info, jnp.asarray(True)))
         return (np.array(obs, np.float32), float(reward), bool(terminated), bool(truncated),
                 _numpy_info(info))
 
@@ -209,7 +279,8 @@ class AttitudeVectorEnv(VectorEnv):
                 or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
         if render_mode is not None:
-            raise ValueError(f"render_mode {render_mode!r} is not supported (no rendering)")
+            raise ValueError(f"render_mode {render_mode!r} is not supported by the vector env; "
+                             f"render one env: gymnasium.make(id, render_mode='rgb_array')")
         self.params = resolve_params(scenario, level, params, overrides)
         self.num_envs = int(num_envs)
         self.single_observation_space = observation_space(self.params)
