@@ -6,6 +6,10 @@ without torch). It flies the paper's protocol on a reference set (``--refs``: 25
 steps, every saved seed) or one target (``--target PHI THETA`` in degrees), prints the protocol
 metrics, and writes into ``--out`` the trajectory of the first seed on the first target as a PNG
 (roll and pitch with the ±5 deg band, the surfaces) and a CSV, and the metrics as JSON.
+
+``video`` (``--video PATH``, .gif or .mp4) writes that flight as an animation (`x8jax.render`,
+``fps`` frames per second of flight); ``flightgear`` (``--flightgear HOST:PORT``) streams it
+to FlightGear as native-FDM packets (`x8jax.flightgear`), ``speed`` times real time.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ import numpy as np
 
 from experiments import figures
 from x8jax import make_params, targets_rad
-from x8jax.evaluate import make_evaluate, make_first_seed_rollout, seed_statistics
+from x8jax.evaluate import make_evaluate, seed_statistics
+from x8jax.flight import record_flight
 
 CSV_COLUMNS = ("time_s", "phi", "theta", "phi_ref", "theta_ref", "aileron", "elevator")
 
@@ -41,8 +46,15 @@ def load_any_policy(path) -> tuple:
 
 
 def fly(policy_path, scenario: str = "nominal", level: str = "off", refs: str | None = "easy",
-        target_deg=None, out_dir: str = "results/fly", key: int = 0) -> dict:
+        target_deg=None, out_dir: str = "results/fly", key: int = 0, video: str | None = None,
+        fps: float = 25.0, flightgear: str | None = None, speed: float = 1.0) -> dict:
     """Fly, print and write as the module docstring says; returns the metrics."""
+    from x8jax import flightgear as fg
+    from x8jax import render
+    if video is not None:
+        render.check_video_path(video)  # before any flying
+    if flightgear is not None:
+        fg.parse_address(flightgear)
     policy, params, what = load_any_policy(policy_path)
     env_params = make_params(scenario, level)
     targets = (np.deg2rad(np.asarray([target_deg], float)) if target_deg is not None
@@ -56,21 +68,29 @@ def fly(policy_path, scenario: str = "nominal", level: str = "off", refs: str | 
           f"{metrics['roll_rmse']:.4f}, pitch {metrics['pitch_rmse']:.4f}), fluctuation "
           f"{metrics['fluct']:.5f} rad/step, out of bounds {metrics['n_out_of_bounds']}, "
           f"{metrics['n_seeds']} seed(s)")
-    traj = make_first_seed_rollout(policy)(params, env_params, targets[:1],
-                                           jax.random.PRNGKey(key))
-    attitude, target, surfaces = (np.asarray(getattr(traj, k)[0])
+    flight = record_flight(policy, params, env_params, targets[0], jax.random.PRNGKey(key))
+    attitude, target, surfaces = (np.asarray(getattr(flight.trajectory, k))
                                   for k in ("attitude", "target", "surfaces"))
-    time_s = 0.01 * np.arange(1, attitude.shape[0] + 1)
+    dt = float(env_params.dt)
+    time_s = dt * np.arange(1, attitude.shape[0] + 1)
     os.makedirs(out_dir, exist_ok=True)
     base = os.path.join(out_dir, "trajectory")
     np.savetxt(base + ".csv", np.column_stack([time_s, attitude, target, surfaces]),
                delimiter=",", header=",".join(CSV_COLUMNS), comments="", fmt="%.6g")
-    figures.trajectory(time_s, attitude, target, surfaces, base + ".png",
-                       title=f"{Path(policy_path).name}: {setting}, first target, first seed")
+    title = f"{Path(policy_path).name}: {setting}, first target, first seed"
+    figures.trajectory(time_s, attitude, target, surfaces, base + ".png", title=title)
     with open(os.path.join(out_dir, "metrics.json"), "w") as f:
         json.dump({"policy": str(policy_path), "scenario": scenario, "level": level,
                    "refs": None if target_deg is not None else refs,
                    "target_deg": None if target_deg is None else list(target_deg), **metrics},
                   f, indent=1)
     print(f"wrote {base}.png, {base}.csv and {out_dir}/metrics.json")
+    if video is not None:
+        count = render.write_video(render.frames(flight, dt, fps, title), video, fps)
+        print(f"wrote {video}: {count} frames at {fps:g} frames/s")
+    if flightgear is not None:
+        print(f"streaming to FlightGear at {flightgear}, {speed:g}x real time ...")
+        sent = fg.stream(flight, flightgear, float(env_params.x8.surface_limit), dt,
+                         speed=speed)
+        print(f"sent {sent} native-FDM packets to {flightgear}")
     return metrics

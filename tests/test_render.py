@@ -84,3 +84,43 @@ def test_render_modes_are_checked(monkeypatch):
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with pytest.raises(ValueError, match="needs a display"):
         x8jax.gymnasium_env.AttitudeGymEnv(render_mode="human")
+
+
+def test_flightgear_stream_carries_the_attitude(flight):
+    """Decoded with the structure's published offsets (version 24, big-endian): version at 0,
+    latitude at 16, altitude at 24, phi, theta and psi as floats at 36, 40 and 44."""
+    import socket
+    import struct
+    import threading
+
+    from x8jax import flightgear
+
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind(("127.0.0.1", 0))
+    listener.settimeout(5.0)
+    received = []
+
+    def listen():
+        while len(received) < STEPS // 2:
+            received.append(listener.recv(1024))
+
+    thread = threading.Thread(target=listen)
+    thread.start()
+    port = listener.getsockname()[1]
+    sent = flightgear.stream(flight, f"127.0.0.1:{port}", surface_limit=0.5235, rate_hz=50.0,
+                             speed=20.0)
+    thread.join()
+    listener.close()
+    assert sent == STEPS // 2 == len(received)  # every second step at 50 Hz of 100 Hz steps
+    for k, packet in enumerate(received):
+        step = 2 * k + 1
+        assert len(packet) == 408 and struct.unpack_from(">I", packet, 0)[0] == 24
+        latitude, altitude = struct.unpack_from(">d", packet, 16)[0], struct.unpack_from(
+            ">d", packet, 24)[0]
+        phi, theta, psi = struct.unpack_from(">3f", packet, 36)
+        np.testing.assert_allclose([phi, theta], flight.trajectory.attitude[step], atol=1e-6)
+        assert abs(psi - np.mod(flight.euler[step, 2], 2 * np.pi)) < 1e-5
+        assert altitude == pytest.approx(-flight.position_ned[step, 2], abs=1e-3)
+        assert latitude > np.deg2rad(flightgear.DEFAULT_START[0])  # north of the start
+    with pytest.raises(ValueError, match="expected HOST:PORT"):
+        flightgear.parse_address("localhost")

@@ -25,6 +25,7 @@ class FlightRecord:
     trajectory: Trajectory
     euler: jnp.ndarray  # (.., 3) phi, theta, psi [rad]
     position_ned: jnp.ndarray  # (.., 3) north, east, down from the start [m]
+    velocity_ned: jnp.ndarray  # (.., 3) [m/s]
     airspeed: jnp.ndarray  # (..,) true airspeed [m/s]
     alpha_beta: jnp.ndarray  # (.., 2) angle of attack, sideslip [rad]
     rates: jnp.ndarray  # (.., 3) body rates p, q, r [rad/s]
@@ -36,6 +37,7 @@ def flight_record(obs, state, action, info, alive) -> FlightRecord:
     sim = state.sim
     return FlightRecord(trajectory=trajectory_record(obs, state, action, info, alive),
                         euler=simulator.attitude(sim), position_ned=sim.body.position,
+                        velocity_ned=sim.body.velocity,
                         airspeed=sim.air.airspeed, alpha_beta=jnp.stack([sim.air.alpha,
                                                                          sim.air.beta]),
                         rates=sim.body.rates, wind_ned=sim.wind.total_ned)
