@@ -117,16 +117,59 @@ def main(argv=None) -> int:
     aim.add_argument("--target", nargs=2, type=float, metavar=("PHI", "THETA"),
                      help="one target, degrees")
     fly.add_argument("--out", default="results/fly", help="output directory")
+    fly.add_argument("--video", default=None, metavar="PATH",
+                     help="also write the flight as an animation: PATH ending in .gif (Pillow) "
+                          "or .mp4 (pip install \"x8jax[video]\")")
+    fly.add_argument("--fps", type=float, default=25.0,
+                     help="--video frames per second of flight time (default 25)")
+    fly.add_argument("--flightgear", default=None, metavar="HOST:PORT",
+                     help="stream the flight to FlightGear as native-FDM UDP packets, e.g. "
+                          "127.0.0.1:5550 for fgfs --fdm=null "
+                          "--native-fdm=socket,in,50,,5550,udp")
+    fly.add_argument("--speed", type=float, default=1.0,
+                     help="--flightgear replay speed, times real time (default 1)")
+    scoring = sub.add_parser("score", help="fly your controller on the paper's protocol and "
+                                           "print it beside the PID and the published rows")
+    scoring.add_argument("--policy", required=True, metavar="MODULE:NAME",
+                         help="an x8jax.Policy, a JAX function obs -> action or a Python/numpy "
+                              "callable obs -> action, as MODULE:NAME or path/to/file.py:NAME "
+                              "(e.g. examples/my_controller.py:policy, x8jax:PID)")
+    scoring.add_argument("--kind", default="auto", help="auto (default), policy, jax or numpy: "
+                                                        "how to fly it (experiments/score.py)")
+    scoring.add_argument("--scenario", default="nominal")
+    scoring.add_argument("--level", default="off")
+    scoring.add_argument("--refs", default=None,
+                         help="comma list of easy, medium, hard (default: all three without "
+                              "wind, easy and medium under wind, as the paper)")
+    scoring.add_argument("--seeds", type=int, default=1,
+                         help="evaluation seeds (the sweeps' key sets 0 ... N-1; default 1)")
+    scoring.add_argument("--out", default=None, help="output directory (default results/score)")
+    board = sub.add_parser("leaderboard", help="write docs/leaderboard.md from the published "
+                                               "results")
+    board.add_argument("--out", default="docs/leaderboard.md", help="the Markdown file")
     args = parser.parse_args(argv)
 
     try:
-        if (args.command in ("run", "paper-agents", "fly") and args.out is not None
+        if (args.command in ("run", "paper-agents", "fly", "score") and args.out is not None
                 and not getattr(args, "dry_run", False)):
             from experiments.runner import ensure_writable
             ensure_writable(args.out)
+        if args.command == "score":
+            from experiments.score import DEFAULT_OUT, score
+            score(args.policy, args.scenario, args.level, csv_list(args.refs), args.seeds,
+                  args.kind, args.out or DEFAULT_OUT)
+            return 0
+        if args.command == "leaderboard":
+            from experiments.score import leaderboard
+            with open(args.out, "w") as f:
+                f.write(leaderboard())
+            print(f"wrote {args.out}")
+            return 0
         if args.command == "fly":
             from experiments.fly import fly as fly_policy
-            fly_policy(args.policy, args.scenario, args.level, args.refs, args.target, args.out)
+            fly_policy(args.policy, args.scenario, args.level, args.refs, args.target, args.out,
+                       video=args.video, fps=args.fps, flightgear=args.flightgear,
+                       speed=args.speed)
             return 0
         if args.command == "paper-agents":
             from experiments.paper_agents import DEFAULT_OUT, run_paper_agents
