@@ -67,11 +67,12 @@ def combine_key_sets(metrics: list) -> dict:
 
 
 def evaluate_key_sets(policy, params_batch, scenario: str, level: str, refs: str,
-                      key_sets: int, eval_key: int = 0) -> dict:
-    """`combine_key_sets` of the setting flown with keys ``eval_key``, ``eval_key + 1``, ..."""
+                      key_sets: int, eval_key: int = 0, **protocol) -> dict:
+    """`combine_key_sets` of the setting flown with keys ``eval_key``, ``eval_key + 1``, ...
+    (``protocol``: `evaluate_policy`'s ``num_steps`` and ``num_targets``)."""
     env_params = make_params(scenario, level)
     return combine_key_sets([evaluate_policy(policy, params_batch, env_params, refs,
-                                             key=jax.random.PRNGKey(eval_key + k))
+                                             key=jax.random.PRNGKey(eval_key + k), **protocol)
                              for k in range(key_sets)])
 
 

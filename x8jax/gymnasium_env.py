@@ -292,16 +292,30 @@ class AttitudeVectorEnv(VectorEnv):
         self._state = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        """Reset every sub-environment; ``seed`` is one int (each env's key is split from it)."""
+        """Reset every sub-environment; ``seed`` is one int (each env's key is split from it).
+
+        ``options={"targets": (num_envs, 2) array}`` [rad] gives each sub-environment's first
+        episode its target instead of a drawn one (the paper's protocol flies fixed targets);
+        the first observation does not depend on the target, and later episodes draw theirs."""
         if seed is not None and not isinstance(seed, (int, np.integer)):
             raise TypeError(f"seed must be one int (the sub-environments' keys are split from "
                             f"it) or None, got {seed!r}")
         super().reset(seed=seed)
+        options = dict(options or {})
+        targets = options.pop("targets", None)
         if options:
-            raise ValueError(f"reset takes no options, got {sorted(options)}")
+            raise ValueError(f"reset takes only the option 'targets', got {sorted(options)}")
         self._key = _seed_key(seed, self.np_random, self._key)
         self._key, obs, self._state = vector_reset(self._key, self.params,
                                                    jnp.zeros(self.num_envs))
+        if targets is not None:
+            targets = np.asarray(targets)
+            if targets.shape != (self.num_envs, 2):
+                raise ValueError(f"options['targets'] must have shape ({self.num_envs}, 2) "
+                                 f"(phi_ref, theta_ref per sub-environment), got "
+                                 f"{targets.shape}")
+            self._state = self._state.replace(
+                target=jnp.asarray(targets, self._state.target.dtype))
         return np.array(obs, np.float32), {}
 
     def step(self, actions):
