@@ -85,6 +85,10 @@ def main(argv=None) -> int:
                           "e.g. from SLURM)")
     run.add_argument("--process-id", type=int, default=None,
                      help="with --coordinator: this process's index, 0 writes the records")
+    run.add_argument("--log", nargs=2, default=None, metavar=("KIND", "DIR"),
+                     help="also write each training's progress metrics per seed for existing "
+                          "tools: tensorboard DIR (tensorboardX event files) or wandb DIR "
+                          "(offline runs); experiments/metric_logs.py")
     lst = sub.add_parser("list", help="list sweeps, presets, the runs they expand to and "
                                       "their estimated cost on this device")
     lst.add_argument("sweep", nargs="?", default=None)
@@ -192,6 +196,9 @@ def main(argv=None) -> int:
         overrides = parse_overrides(args.settings, runs, args.preset)
         from experiments.runner import check_counts
         check_counts(args.seeds, args.key_sets)
+        if args.log is not None:
+            from experiments.metric_logs import check_log
+            check_log(args.log[0])
         if args.dry_run:
             footprints = safety.run_footprints(runs, args.preset, args.seeds, overrides)
             for r in runs:
@@ -229,14 +236,22 @@ def train_sweep(args, runs, overrides: dict, argv) -> int:
           else contextlib.nullcontext()):
         if not args.skip_memory_check:
             safety.check_memory(safety.run_footprints(runs, args.preset, args.seeds, overrides))
+        metric_log = None
+        if args.log is not None and sharding.is_writer():
+            from experiments.metric_logs import MetricLog
+            metric_log = MetricLog(*args.log)
         try:
             with stop_on_signals():
                 run_sweep(args.sweep, out, args.preset, args.seeds, csv_list(args.algos),
-                          csv_list(args.variants), key_sets=args.key_sets, overrides=overrides)
+                          csv_list(args.variants), key_sets=args.key_sets, overrides=overrides,
+                          metric_log=metric_log)
         except Interrupted as stop:
             print(f"{stop}; kept:\n" + "".join(f"  {line}\n" for line in stop.kept)
                   + f"resume with the same command:\n  {command}", file=sys.stderr, flush=True)
             return stop.exit_status
+        finally:
+            if metric_log is not None:
+                metric_log.close()
     return 0
 
 

@@ -153,7 +153,8 @@ def get_controller(name: str) -> Controller:
     return Controller(name, registry.get(name))
 
 
-def obtain(controller: Controller, setup: Setup, variant: str, run_dir: str, progress):
+def obtain(controller: Controller, setup: Setup, variant: str, run_dir: str, progress,
+           log_metrics=None):
     """``(policy, params_batch, extras)`` for a run: a designed controller's parameters; an
     agent's saved policy from ``run_dir`` if it was trained before, else trained now (resuming
     any saved progress) and saved, with its learning curves, before anything is evaluated.
@@ -176,7 +177,8 @@ def obtain(controller: Controller, setup: Setup, variant: str, run_dir: str, pro
     if writer:
         with open(os.path.join(run_dir, "setup.json"), "w") as f:
             json.dump(setup.describe(), f, indent=1)
-    params_batch, extras, curves = train_agent(controller, setup, variant, run_dir, progress)
+    params_batch, extras, curves = train_agent(controller, setup, variant, run_dir, progress,
+                                               log_metrics)
     extras = {**extras, "policy_path": policy_dir}
     if writer:
         np.savez(os.path.join(run_dir, "curves.npz"), **curves)
@@ -195,8 +197,11 @@ def progress_file_name() -> str:
             else f"training-process{jax.process_index()}-of-{processes}.npz")
 
 
-def train_agent(controller: Controller, setup: Setup, variant: str, run_dir: str, progress):
-    """Every seed of ``setup`` trained in one program, saving progress after each chunk.
+def train_agent(controller: Controller, setup: Setup, variant: str, run_dir: str, progress,
+                log_metrics=None):
+    """Every seed of ``setup`` trained in one program, saving progress after each chunk;
+    ``log_metrics`` (`experiments.metric_logs.MetricLog.for_run`) gets the progress lines'
+    metrics.
 
     Returns the parameter batch (leading seed axis), extras for the records (budget, time,
     throughput, devices, the algorithm's own `evaluation_extras`) and the learning curves.
@@ -217,7 +222,8 @@ def train_agent(controller: Controller, setup: Setup, variant: str, run_dir: str
     keys = jnp.stack([jax.random.PRNGKey(s) for s in setup.seeds])
     result, timing = run_training(trainer, sharding.block_of(keys, n), progress=progress,
                                   label=label,
-                                  checkpoint=os.path.join(run_dir, progress_file_name()))
+                                  checkpoint=os.path.join(run_dir, progress_file_name()),
+                                  log_metrics=log_metrics)
     group_rate = timing["env_steps_per_s"] * n / (block.stop - block.start)  # padding excluded
     result = sharding.gather_blocks(result, n)
     metrics = result["metrics"]

@@ -243,11 +243,12 @@ def check_counts(seeds: int | None, key_sets: int | None) -> None:
 
 def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None = None,
               algos=None, variants=None, eval_key: int = 0, key_sets: int | None = None,
-              overrides: dict | None = None) -> list:
+              overrides: dict | None = None, metric_log=None) -> list:
     """Run (or resume) ``sweep``; ``seeds`` None trains each controller on its preset count,
     ``key_sets`` None flies each wind setting with the preset's number of evaluation key sets;
     ``overrides`` maps a controller to config fields set over its preset (``--set``), recorded
-    with its runs (and in their fingerprints, through the config)."""
+    with its runs (and in their fingerprints, through the config); ``metric_log`` (an
+    `experiments.metric_logs.MetricLog`, ``--log``) gets every training's progress metrics."""
     check_counts(seeds, key_sets)
     runs = expand(sweep, algos, variants)
     writer = sharding.is_writer()  # in a jax.distributed group, process 0 writes the records
@@ -280,9 +281,12 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
             continue
         finished += len(run.evaluations) - len(todo)
         try:
+            run_log = None if metric_log is None or not controller.trained else (
+                metric_log.for_run(f"{run.controller}-{run.variant}-{run.train_scenario}",
+                                   setup.seeds))
             policy, params_batch, extras = obtain(
                 controller, setup, run.variant, run_directory(out_dir, run, preset, n_seeds,
-                                                              config_id), log)
+                                                              config_id), log, run_log)
         except Interrupted as stop:  # stopped in its training: what the sweep kept, too
             stop.kept.append(f"{len(records)} record(s) in {summary}")
             raise

@@ -148,7 +148,7 @@ def host_loop_programs(trainer: Trainer, mesh=None):
 def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None = print,
                  label: str = "train", print_every_s: float = 15.0, chunk: int | None = None,
                  checkpoint: str | None = None, devices: int | None = None,
-                 block_size: int | None = None):
+                 block_size: int | None = None, log_metrics: Callable | None = None):
     """Train every (key, hyper) pair at once from a host loop with progress lines.
 
     ``keys`` (n, 2); ``hyper`` a batch with leading axis n, or None for the config's values.
@@ -166,6 +166,8 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
     The result and the checkpoint hold no padding, so a run resumes on any device count.
     Inside `interrupt.stop_on_signals` (the command line) a SIGINT or SIGTERM ends the loop
     after the current chunk and its checkpoint, raising `interrupt.Interrupted`.
+    ``log_metrics(env_steps, {name: (n,) values})`` receives each progress line's metrics per
+    model (`progress_scalars`), from this host loop, for TensorBoard or wandb.
 
     After every chunk the state's float leaves and the chunk's metrics are checked on device
     (one reduction per leaf, one transfer): a non-finite state value or an infinite metric
@@ -220,6 +222,11 @@ def run_training(trainer: Trainer, keys, hyper=None, progress: Callable | None =
                 f"{now - start:.0f} s elapsed"
                 + _eta_text(total - stop, stop - first_stop, now - first_done)
                 + _latest_text(latest))
+            if log_metrics is not None:
+                rate = (trainer.env_steps_after(stop) - trainer.env_steps_after(window[1])) \
+                    / max(now - window[0], 1e-9)
+                log_metrics(trainer.env_steps_after(stop),
+                            progress_scalars(latest, n, rate if stop > window[1] else None))
             last_print, window = now, (now, stop)
         check_stop(f"{label.strip()}: training progress at iteration {stop}/{total} in "
                    f"{checkpoint}" if checkpoint is not None else
@@ -310,6 +317,23 @@ def _raise_if_nonfinite(state, metrics, flags, begin: int, stop: int, keys,
         f"{models.tolist()}:\n" + "\n".join(lines)
         + "\nthe checkpoint (if any) keeps the last good chunk; lower the learning rate or "
           "check the rewards and observations")
+
+
+def progress_scalars(latest, n: int, env_steps_per_s: float | None) -> dict:
+    """A progress line's metrics as ``{name: (n,) values}``: every metric leaf of the
+    iteration (averaged over any axes beyond the model's, ignoring NaN, which marks "no value
+    yet") and, once timed, the env-steps/s of each model."""
+    out = {}
+    for path, leaf in jax.tree_util.tree_flatten_with_path(latest)[0]:
+        values = np.asarray(leaf, float).reshape(n, -1)
+        known = ~np.isnan(values)
+        counts = known.sum(axis=1)
+        name = "/".join(str(getattr(k, "key", getattr(k, "idx", k))) for k in path)
+        out[name] = np.where(counts > 0, np.where(known, values, 0.0).sum(axis=1)
+                             / np.maximum(counts, 1), np.nan)
+    if env_steps_per_s is not None:
+        out["env_steps_per_s"] = np.full(n, env_steps_per_s)
+    return out
 
 
 def _latest_text(m) -> str:
