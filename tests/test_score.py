@@ -101,7 +101,7 @@ def test_leaderboard_lists_the_paper_ours_and_scored_controllers(tmp_path):
                                      ("n_out_of_bounds", 0))}]}
     (tmp_path / "2026-01-01-score-mine.json").write_text(json.dumps(record))
     text = leaderboard(str(tmp_path))
-    assert "| tdmpc2 avp |" in text and "LQR, gain-scheduled (ours)" in text
+    assert "| the paper's tdmpc2 avp |" in text and "LQR, gain-scheduled (ours)" in text
     assert "`examples/my_controller.py:policy`" in text
     rows = [line.split(" | ") for line in text.splitlines() if line[:3].strip("| ").isdigit()]
     nominal = [float(cells[2]) for cells in rows]
@@ -115,3 +115,9 @@ def test_new_commands_have_help(command, capsys):
         main([command, "--help"])
     assert done.value.code == 0
     assert "--out" in capsys.readouterr().out
+
+
+def test_the_published_leaderboard_is_the_generated_one():
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    assert (root / "docs/leaderboard.md").read_text() == leaderboard(str(root / "docs/results"))

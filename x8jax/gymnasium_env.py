@@ -39,7 +39,8 @@ traces with the ±5 deg band, surfaces, wind) as uint8 (368, 720, 3), so
 ``gymnasium.wrappers.RecordVideo`` records it; ``"human"`` shows each step's frame in a
 matplotlib window where a display exists (else a clear error at construction). A rendering env
 records each step's `x8jax.flight.FlightRecord` entry on the host by one more small jitted
-call; without a render mode nothing is recorded.
+call (``env.unwrapped.flight_record()`` hands the episode back); without a render mode nothing
+is recorded.
 """
 
 from __future__ import annotations
@@ -187,15 +188,15 @@ class AttitudeGymEnv(gymnasium.Env):
     ``scenario``/``level``/``**overrides`` go to `make_params`; ``params`` replaces them.
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 100}
+    metadata = {"render_modes": render.render_modes(), "render_fps": 100}
 
     def __init__(self, scenario: str = "nominal", level: str = "off",
                  params: EnvParams | None = None, render_mode: str | None = None, **overrides):
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+        if render_mode == "human" and render.display_problem():
+            raise ValueError(render.display_problem())
+        if render_mode is not None and render_mode not in ("rgb_array", "human"):
             raise ValueError(f"render_mode {render_mode!r} is not supported; choose one of "
-                             f"{self.metadata['render_modes']} or None")
-        if render_mode == "human":
-            render.check_display()
+                             f"'rgb_array', 'human' (where a display exists) or None")
         self.params = resolve_params(scenario, level, params, overrides)
         self.observation_space = observation_space(self.params)
         self.action_space = action_space()
@@ -217,6 +218,13 @@ class AttitudeGymEnv(gymnasium.Env):
         self._recorded += 1
         if self.render_mode == "human":
             self.render()
+
+    def flight_record(self):
+        """The episode so far as a `x8jax.flight.FlightRecord` of host arrays, (steps + 1, ...),
+        the reset first (rendering envs only): to write a video or stream it to FlightGear."""
+        if self.render_mode is None or self._recorded == 0:
+            raise gymnasium.error.ResetNeeded("flight_record needs a render_mode and a reset")
+        return jax.tree.map(lambda b: b[:self._recorded].copy(), self._history)
 
     def render(self):
         """The episode's frame so far (``"rgb_array"``), or shown in a window (``"human"``)."""

@@ -222,22 +222,30 @@ def frames(record, dt: float = 0.01, fps: float = 25.0, title: str = ""):
         yield renderer.frame(record, index)
 
 
-def check_display() -> None:
-    """Raise a clear error where no window can open (``render_mode="human"``): on Linux without
-    ``DISPLAY`` or ``WAYLAND_DISPLAY``, or under a matplotlib backend that draws no windows."""
+def display_problem() -> str | None:
+    """Why no window can open (``render_mode="human"``), or None where one can: on Linux
+    without ``DISPLAY`` or ``WAYLAND_DISPLAY``, or under a matplotlib backend that draws no
+    windows."""
     import sys
 
     import matplotlib
     if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
                                                  or os.environ.get("WAYLAND_DISPLAY")):
-        raise ValueError('render_mode "human" needs a display, and neither DISPLAY nor '
-                         'WAYLAND_DISPLAY is set; use render_mode "rgb_array" (frames as '
-                         'arrays, e.g. for gymnasium.wrappers.RecordVideo)')
+        return ('render_mode "human" needs a display, and neither DISPLAY nor WAYLAND_DISPLAY '
+                'is set; use render_mode "rgb_array" (frames as arrays, e.g. for '
+                'gymnasium.wrappers.RecordVideo)')
     backend = matplotlib.get_backend().lower()
     if backend in ("agg", "pdf", "ps", "svg", "cairo", "template"):
-        raise ValueError(f'render_mode "human" needs an interactive matplotlib backend; the '
-                         f'backend is {backend!r} (set MPLBACKEND, e.g. to TkAgg or QtAgg), or '
-                         f'use render_mode "rgb_array"')
+        return (f'render_mode "human" needs an interactive matplotlib backend; the backend is '
+                f'{backend!r} (set MPLBACKEND, e.g. to TkAgg or QtAgg), or use render_mode '
+                f'"rgb_array"')
+    return None
+
+
+def render_modes() -> list:
+    """The render modes this machine offers: ``rgb_array``, and ``human`` where a window can
+    open (so Gymnasium's checker, which makes every declared mode, passes headless)."""
+    return ["rgb_array"] + ([] if display_problem() else ["human"])
 
 
 class Window:
