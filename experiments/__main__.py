@@ -1,5 +1,7 @@
-"""Command line: ``python -m experiments run SWEEP [options]``, ``python -m experiments list`` and
-``python -m experiments paper-agents [options]`` (the paper's own trained agents in x8jax).
+"""Command line: ``python -m experiments run SWEEP [options]``, ``python -m experiments list``,
+``python -m experiments paper-agents [options]`` (the paper's own trained agents in x8jax),
+``fly`` (one policy on one setting, with ``--video`` and ``--flightgear``), ``score`` (any
+controller on the paper's protocol, `experiments.score`) and ``leaderboard``.
 
 ``run`` takes ``--set KEY=VALUE`` (repeatable) to override one field of the trained algorithms'
 preset configs (``ALGO.KEY=VALUE`` for one algorithm), ``--devices N`` to split each training's
