@@ -181,6 +181,9 @@ def score_rows(spec: str, scenario: str = "nominal", level: str = "off", refs=No
     if seeds < 1:
         raise ValueError(f"--seeds must be at least 1, got {seeds}")
     make_params(scenario, level)  # the setting's own errors, before any flying
+    if scenario == "nominal" and level != "off":
+        raise ValueError(f"--level {level!r}: the nominal scenario has no wind (level off); "
+                         f"give --scenario wind, turbulence or gusts for a wind level")
     kind, controller, params = as_policy(spec, kind)
     protocol = {"num_steps": num_steps, "num_targets": num_targets}
 

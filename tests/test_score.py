@@ -76,6 +76,8 @@ def test_kinds_are_told_apart_and_bad_policies_are_named(controllers, capsys):
             (["--policy", f"{controllers}:three_outputs", "--kind", "numpy", "--refs",
               "easy"], "the action has shape (3,); expected (2,)"),
             (["--policy", "x8jax:PID", "--refs", "easiest"], "unknown reference set 'easiest'"),
+            (["--policy", "x8jax:PID", "--level", "severe"], "the nominal scenario has no wind"),
+            (["--policy", "x8jax:PID", "--scenario", "storm"], "unknown scenario 'storm'"),
             (["--policy", "x8jax:PID", "--kind", "torch"], "--kind 'torch': choose one of")):
         assert main(["score", *argv, "--out", "/tmp/x8jax-score-unused"]) == 2, argv
         assert message in capsys.readouterr().err, message
