@@ -19,8 +19,8 @@ NO_WIND_OURS = {
         "easy": (0.0327, 0.0071, None), "medium": (0.0634, 0.0495, None),
         "hard": (0.1096, 0.0751, None)}),
     "TD-MPC2 `fast` (ours), 5 seeds": ("2026-12-24-tdmpc2-levers.md", {
-        "easy": (0.0218, 0.0551, 0), "medium": (0.0558, 0.0595, 0),
-        "hard": (0.1064, 0.0629, 0)}),
+        "easy": (0.0211, 0.0166, 0), "medium": (0.0551, 0.0234, 0),
+        "hard": (0.1056, 0.0289, 0)}),
     "LQR, gain-scheduled (ours)": ("2026-12-22-differentiable.md", {
         "easy": (0.0191, 0.00132, None), "medium": (0.0524, 0.01925, None),
         "hard": (0.1399, 0.00912, None)}),

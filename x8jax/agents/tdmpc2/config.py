@@ -131,7 +131,8 @@ class TDMPC2Config(PresetConfig):
         # per seed. While training the policy prior acts (a sample, no plan); the evaluation
         # plans with `small`'s sizes and one refit, each plan started at the prior's
         # deterministic sequence with std 0.2 (the paper's warm start and std 2 let the search
-        # exploit the small model's errors). 5 seeds: nominal 0.0388, hard 0.106, about 50
+        # exploit the small model's errors), flying the weighted mean of the elites rather than
+        # a drawn one. 5 seeds: nominal 0.0381, hard 0.106, nominal fluctuation 0.020, about 50
         # minutes with evaluation on one core of a 2-core CPU
         # (docs/results/2026-12-24-tdmpc2-levers.md). Beyond the paper in every one of those
         # settings.
@@ -139,7 +140,7 @@ class TDMPC2Config(PresetConfig):
                  "num_elites": 16, "num_pi_trajs": 8, "iterations": 3,
                  "eval_num_samples": 128, "eval_num_elites": 16, "eval_num_pi_trajs": 8,
                  "eval_iterations": 1, "eval_max_std": 0.2, "eval_plan_start": "prior",
-                 "total_steps": 400_000, "seed_steps": 8_000,
+                 "eval_action": "mean", "total_steps": 400_000, "seed_steps": 8_000,
                  "steps_per_iteration": 125, "buffer_size": 400_000, "batch_size": 128,
                  "obs_scaling": True, "num_envs": 8, "action_repeat": 2, "updates_per_step": 1,
                  "td_steps": 5, "collect_with": "prior"},
