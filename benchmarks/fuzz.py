@@ -23,7 +23,7 @@ import numpy as np
 
 from x8jax import AttitudeEnv, make_params
 from x8jax.env import AUTO_RESETS
-from x8jax.agents.common import stack_trees
+from x8jax.agents.trainer import stack_trees
 
 SETTINGS = (("nominal", "off"),
             *((scenario, level) for scenario in ("wind", "turbulence", "gusts")

@@ -1,4 +1,4 @@
-"""Train TD-MPC2 seeds vmapped (`common.run_training`), time it, and fly the planner.
+"""Train TD-MPC2 seeds vmapped (`host_loop.run_training`), time it, and fly the planner.
 
 ``python -m benchmarks.tdmpc2_train [--preset small] [--variant base] [--seeds 2] [--steps N]
 [--seed-steps N] [--steps-per-iteration N] [--chunk ITERATIONS] [--print-every SECONDS]
@@ -36,7 +36,7 @@ from experiments.__main__ import config_fields, typed_value
 from x8jax import evaluate_policy, make_params
 from x8jax.targets import targets_rad
 from x8jax.agents import checkpoint, registry, tdmpc2
-from x8jax.agents.common import run_training
+from x8jax.agents.host_loop import run_training
 
 ALGORITHM = registry.get("tdmpc2")
 

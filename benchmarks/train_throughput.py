@@ -21,7 +21,7 @@ import jax.numpy as jnp
 from benchmarks.env_throughput import machine
 from x8jax import make_params
 from x8jax.agents import registry
-from x8jax.agents.common import run_training
+from x8jax.agents.host_loop import run_training
 
 FULL_STEPS = 750_000
 

@@ -209,7 +209,7 @@ def train_agent(controller: Controller, setup: Setup, variant: str, run_dir: str
     `jax.distributed` group each process trains its block of them, saving its own progress,
     and every process receives all of them at the end."""
     from x8jax.agents import sharding
-    from x8jax.agents.common import run_training
+    from x8jax.agents.host_loop import run_training
     trainer = controller.trainer(setup)
     n, processes = len(setup.seeds), sharding.process_count()
     label = f"  {controller.name}/{variant}"

@@ -1,7 +1,7 @@
 """Training metrics for tools that read them: ``python -m experiments run ... --log
 tensorboard DIR`` (or ``--log wandb DIR``).
 
-The host loop that prints the progress lines (`x8jax.agents.common.run_training`) hands each
+The host loop that prints the progress lines (`x8jax.agents.host_loop.run_training`) hands each
 line's metrics, one value per trained seed, to a `MetricLog`; nothing is logged from a
 compiled program, so training runs the same programs at the same speed. Each seed is a run of
 its own, ``DIR/CONTROLLER-VARIANT-TRAINING/seed_S``, with the scalars of its progress lines

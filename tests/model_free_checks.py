@@ -11,7 +11,7 @@ import pytest
 
 from x8jax import targets_rad
 from x8jax.agents import checkpoint
-from x8jax.agents.common import stack_trees, train_from
+from x8jax.agents.trainer import stack_trees, train_from
 from x8jax.evaluate import make_evaluate
 
 

@@ -14,7 +14,7 @@ from experiments.__main__ import main  # noqa: E402
 from experiments.metric_logs import MetricLog  # noqa: E402
 from test_registry import constant  # noqa: E402,F401  (the registry's test algorithm)
 from x8jax import make_params  # noqa: E402
-from x8jax.agents.common import run_training  # noqa: E402
+from x8jax.agents.host_loop import run_training  # noqa: E402
 
 
 def scalars(run_dir) -> dict:

@@ -11,7 +11,7 @@ import pytest
 from model_free_checks import check_saved_policy_evaluates_identically
 from x8jax import make_params
 from x8jax.agents import ppo, registry
-from x8jax.agents.common import run_training
+from x8jax.agents.host_loop import run_training
 from x8jax.agents.memory import gru_sequence, init_gru, push_history
 
 # Episodes of 40 steps, so every 64-step rollout crosses episode starts.

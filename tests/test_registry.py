@@ -15,7 +15,9 @@ from flax import struct
 from experiments.__main__ import main
 from x8jax import AttitudeEnv, make_params
 from x8jax.agents import checkpoint, registry
-from x8jax.agents.common import PresetConfig, Trainer, run_training, train_from
+from x8jax.agents.config import PresetConfig
+from x8jax.agents.host_loop import run_training
+from x8jax.agents.trainer import Trainer, train_from
 from x8jax.policies import Policy, no_state
 
 ENV = AttitudeEnv()

@@ -13,7 +13,7 @@ import pytest
 from experiments.controllers import get_controller
 from x8jax import make_params
 from x8jax.agents import ppo, tdmpc2
-from x8jax.agents.common import run_training
+from x8jax.agents.host_loop import run_training
 from x8jax.agents.resume import load_progress, save_progress
 
 KEYS = jnp.stack([jax.random.PRNGKey(1), jax.random.PRNGKey(2)])

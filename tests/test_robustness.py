@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from x8jax import PID
-from x8jax.agents.common import Trainer, _eta_text, run_training
+from x8jax.agents.host_loop import _eta_text, run_training
+from x8jax.agents.trainer import Trainer
 
 BAD_ITERATION, BAD_MODEL = 5, 1
 

@@ -23,7 +23,8 @@ import pytest
 from experiments import runner, safety
 from experiments.__main__ import main
 from x8jax.agents import interrupt, ppo, ranges, registry
-from x8jax.agents.common import PresetConfig, Trainer
+from x8jax.agents.config import PresetConfig
+from x8jax.agents.trainer import Trainer
 from x8jax.policies import Policy, no_state
 
 ROOT = Path(__file__).resolve().parents[1]

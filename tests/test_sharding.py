@@ -41,7 +41,7 @@ TRAIN = textwrap.dedent("""
     import jax, jax.numpy as jnp, numpy as np
     from x8jax import make_params
     from x8jax.agents import registry
-    from x8jax.agents.common import run_training
+    from x8jax.agents.host_loop import run_training
 
     def named_leaves(tree):
         return {jax.tree_util.keystr(path): np.asarray(x)

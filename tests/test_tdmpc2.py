@@ -8,7 +8,7 @@ import pytest
 
 from x8jax import AttitudeEnv, make_params
 from x8jax.agents import registry, tdmpc2
-from x8jax.agents.common import run_training
+from x8jax.agents.host_loop import run_training
 from x8jax.agents.tdmpc2 import losses, world_model as wm
 from x8jax.agents.tdmpc2.config import heuristic_discount
 from x8jax.agents.tdmpc2.losses import running_scale

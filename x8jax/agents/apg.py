@@ -36,9 +36,10 @@ import optax
 from flax import struct
 
 from x8jax.agents import registry
-from x8jax.agents.common import (EpisodeStats, PresetConfig, Trainer, adam, check_positive,
-                                 finite_obs, make_periodic_eval, maybe_evaluate, mean_finished,
-                                 model_hyper, reset_envs, train_from)
+from x8jax.agents.config import PresetConfig, check_positive
+from x8jax.agents.trainer import (EpisodeStats, Trainer, adam, finite_obs, make_periodic_eval,
+                                  maybe_evaluate, mean_finished, model_hyper, reset_envs,
+                                  train_from)
 from x8jax.agents.networks import init_mlp, mlp
 from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams, scale_obs
 from x8jax.policies import Policy, no_state

@@ -32,7 +32,7 @@ import os
 import jax
 import jax.numpy as jnp
 
-from x8jax.agents.common import empty_metrics
+from x8jax.agents.trainer import empty_metrics
 from x8jax.env import ACTION_SIZE, OBS_SIZE
 
 GIB = 2 ** 30

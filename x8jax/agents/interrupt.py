@@ -1,7 +1,7 @@
 """Stopping a run cleanly on SIGINT or SIGTERM, where asked for (the command line asks).
 
 Inside `stop_on_signals` the first SIGINT or SIGTERM only records a request: the host loops
-(`common.run_training` after each chunk, the sweep after each record) call `check_stop`, which
+(`host_loop.run_training` after each chunk, the sweep after each record) call `check_stop`, which
 raises `Interrupted` once what they hold is saved, so a rerun of the same command resumes from
 there. A second signal ends the process at once (``os._exit``, status 128 + signal number),
 keeping whatever was saved last. Outside `stop_on_signals` nothing changes: importing x8jax or

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from x8jax.agents import ppo, sac
-from x8jax.agents.common import stack_trees
+from x8jax.agents.trainer import stack_trees
 from x8jax.agents.torch_checkpoint import read_torch_file
 from x8jax.env import ACTION_SIZE, OBS_SIZE
 

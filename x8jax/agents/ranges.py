@@ -1,6 +1,6 @@
 """The allowed range of every numeric field of every agent config, in one table.
 
-`check_ranges` runs on every config `common.PresetConfig.replace` builds (presets, variants and
+`check_ranges` runs on every config `config.PresetConfig.replace` builds (presets, variants and
 ``--set`` overrides alike), after the config's own `validate` (which checks how fields fit
 together), so a value no training can use (a negative learning rate, a zero batch, a discount
 above 1) is refused before anything compiles, with the field, the value and the range:

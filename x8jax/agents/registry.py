@@ -7,8 +7,8 @@ adding an algorithm means writing one file; the built-in modules are imported on
 `x8jax.agents.checkpoint`, `experiments/` and the benchmarks read algorithms only from here.
 
 The config type provides ``preset(name, **overrides)``, ``replace(**changes)``, ``to_dict()``
-and ``from_dict(d)`` (as `x8jax.agents.common.PresetConfig` does); the trainer factory
-``make_trainer(config, env_params) -> common.Trainer``.
+and ``from_dict(d)`` (as `x8jax.agents.config.PresetConfig` does); the trainer factory
+``make_trainer(config, env_params) -> trainer.Trainer``.
 """
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ def memory_variants(variants: Mapping[str, Variant], memories: Mapping[str, str]
 class Algorithm:
     name: str
     config_type: type
-    make_trainer: Callable  # (config, env_params) -> common.Trainer
+    make_trainer: Callable  # (config, env_params) -> trainer.Trainer
     policy: Callable[[Any], Policy]  # config -> the Policy that flies the trained parameters
     variants: Mapping[str, Variant] = dataclasses.field(default_factory=lambda: {"base": BASE})
     # The variants the paper's Table 6 lists (default: every variant) and the one it trained

@@ -6,13 +6,13 @@ crosses devices during training.
 
 * One host: `model_mesh` is a one-axis `Mesh` (``"models"``) over the local devices;
   `shard_models` pads the batch to a multiple of the device count (repeating the last model) and
-  places it with a `NamedSharding`; `common.host_loop_programs` compiles the trainer's programs
+  places it with a `NamedSharding`; `host_loop.host_loop_programs` compiles the trainer's programs
   with that sharding, so each device trains its block of models; `unpad` drops the padding.
 * Several hosts (``jax.distributed``): `process_block` gives each process a contiguous block of
   the models, which it trains on its own devices as above; `gather_blocks` puts the blocks back
   together on every process (one all-gather at the end), where process 0 (`is_writer`) writes.
 
-Two placements, one host loop (`common.run_training` sees only their ``mesh``, which its
+Two placements, one host loop (`host_loop.run_training` sees only their ``mesh``, which its
 programs are compiled for, and `place`, `map`, `split`, `join`, `gather`, `shapes`):
 
 * `MeshPlacement` (the default): one SPMD program over the mesh, compiled once. A seed's bits

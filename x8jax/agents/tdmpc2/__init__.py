@@ -1,8 +1,8 @@
 """TD-MPC2 (Hansen et al., ICLR 2024) in pure JAX: world model, MPPI planner, losses, training.
 
 The whole loop (environment, on-device replay, planning, updates) runs inside compiled
-``lax`` loops. ``make_trainer(config, env_params)`` is a `x8jax.agents.common.Trainer`:
-``common.run_training(trainer, keys)`` trains seeds vmapped with progress lines and resume, and
+``lax`` loops. ``make_trainer(config, env_params)`` is a `x8jax.agents.trainer.Trainer`:
+``host_loop.run_training(trainer, keys)`` trains seeds vmapped with progress lines and resume, and
 ``jax.jit(jax.vmap(make_train(config, env_params)))(keys)`` is the same as one program.
 """
 

@@ -3,7 +3,7 @@
 Every field is static (sizes, counts and coefficients are compiled into the program), so a config
 can key caches (the evaluation's compiled rollout is reused per config); TD-MPC2 has no vmappable
 hyperparameters. ``TDMPC2Config.preset(name, **overrides)`` as PPO's and SAC's configs
-(`x8jax.agents.common.PresetConfig`). The variants (base, AVP's reward, CAPS's ``caps_coef``
+(`x8jax.agents.config.PresetConfig`). The variants (base, AVP's reward, CAPS's ``caps_coef``
 on the policy prior) are TD-MPC2's registry entry (`x8jax.agents.tdmpc2`).
 """
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import numbers
 
-from x8jax.agents.common import PresetConfig, check_positive
+from x8jax.agents.config import PresetConfig, check_positive
 
 # Named discounts: "heuristic" is TD-MPC2's episode-length rule, which the paper's code applied
 # (0.995 for its 2000-step episodes); "table5" is the value the paper's Table 5 lists.

@@ -1,4 +1,4 @@
-"""TD-MPC2 training as a `common.Trainer`: environment to update in one compiled program,
+"""TD-MPC2 training as a `trainer.Trainer`: environment to update in one compiled program,
 vmappable over seeds.
 
 Schedule (as the reference implementation): ``seed_steps`` steps of uniform random actions; one
@@ -16,7 +16,7 @@ the burst, the rest run online steps (S = ``seed_steps / env_steps_per_iteration
 ``update(state, index)`` picks the phase from the iteration index with
 `lax.switch`; the index is never batched under `vmap`, so the switch stays a real branch. Every
 random draw comes from the key carried in the state, split once per step or update, so the host
-loop's chunking (`common.run_training`) does not change the result.
+loop's chunking (`host_loop.run_training`) does not change the result.
 
 Replay: `x8jax.agents.replay.ReplayBuffer` of vector steps (one transition per environment) with
 ``done``; a sampled window follows one environment, drawn per window; windows that cross an
@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from x8jax.agents.common import EpisodeStats, Trainer, mean_finished, train_from
+from x8jax.agents.trainer import EpisodeStats, Trainer, mean_finished, train_from
 from x8jax.agents.replay import ReplayBuffer
 from x8jax.agents.tdmpc2 import world_model as wm
 from x8jax.agents.tdmpc2.config import TDMPC2Config
