@@ -22,8 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from x8jax import AttitudeEnv, make_params
-from x8jax.env import AUTO_RESETS
 from x8jax.agents.trainer import stack_trees
+from x8jax.task.auto_reset import AUTO_RESETS
 
 SETTINGS = (("nominal", "off"),
             *((scenario, level) for scenario in ("wind", "turbulence", "gusts")

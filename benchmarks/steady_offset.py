@@ -27,9 +27,9 @@ from experiments.paper_agents import default_models_dir
 from x8jax import PID, PIDGains, make_params
 from x8jax.agents import tdmpc2
 from x8jax.agents.checkpoint import load_policy
-from x8jax.agents.paper_checkpoints import load_paper_agents
-from x8jax.evaluate import rollout_targets
-from x8jax.targets import REFERENCE_SETS, targets_rad
+from x8jax.interop.paper_checkpoints import load_paper_agents
+from x8jax.task.evaluate import rollout_targets
+from x8jax.task.targets import REFERENCE_SETS, targets_rad
 
 STEPS, DT = 2000, 0.01  # the protocol's episodes: 20 s at 100 Hz
 RESPONSE_STEPS = 200  # the first 2 s

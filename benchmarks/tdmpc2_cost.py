@@ -36,7 +36,7 @@ from x8jax import AttitudeEnv, make_params
 from x8jax.agents.tdmpc2 import TDMPC2Config, model_functions
 from x8jax.agents.tdmpc2.planner import mppi_iteration, plan, prior_sequences
 from x8jax.agents.tdmpc2.train import env_step, init_state, learn, make_optimizers
-from x8jax.env import ACTION_SIZE
+from x8jax.task.env import ACTION_SIZE
 
 # XLA:CPU's analysis counts a replay write or gather as touching the whole ring, while the
 # traffic is the rows touched (a GPU writes one row in place); the replay's size changes no

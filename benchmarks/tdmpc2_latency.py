@@ -24,9 +24,9 @@ import jax.numpy as jnp
 
 from x8jax import AttitudeEnv, make_params
 from x8jax.agents.host_loop import host_loop_programs
-from x8jax.agents.trainer import broadcast_hyper, empty_metrics, run_iterations
 from x8jax.agents.tdmpc2 import TDMPC2Config, make_trainer, model_functions, plan
 from x8jax.agents.tdmpc2.planner import initial_mean
+from x8jax.agents.trainer import broadcast_hyper, empty_metrics, run_iterations
 
 
 def timed(fn, *args, repeats: int = 5):

@@ -34,8 +34,8 @@ from x8jax.agents.tdmpc2 import world_model as wm
 from x8jax.agents.tdmpc2.planner import evaluation_policy
 from x8jax.agents.tdmpc2.train import (collect_actions, env_step, init_state, learn,
                                        make_optimizers, sample_batch)
-from x8jax.env import ACTION_SIZE
-from x8jax.evaluate import rollout_episode
+from x8jax.task.env import ACTION_SIZE
+from x8jax.task.evaluate import rollout_episode
 
 ALGORITHM = registry.get("tdmpc2")
 

@@ -34,9 +34,9 @@ import numpy as np
 from benchmarks.tdmpc2_latency import machine
 from experiments.__main__ import config_fields, typed_value
 from x8jax import evaluate_policy, make_params
-from x8jax.targets import targets_rad
 from x8jax.agents import checkpoint, registry, tdmpc2
 from x8jax.agents.host_loop import run_training
+from x8jax.task.targets import targets_rad
 
 ALGORITHM = registry.get("tdmpc2")
 

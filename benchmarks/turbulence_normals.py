@@ -2,7 +2,7 @@
 
 `AttitudeEnv.step` draws the frame's 4 normals from ``fold_in(key, 0)`` of each step's key
 (threefry, the default PRNG; the same key as ``split(key)[0]``, which 0.2.0 took, in one hash
-instead of two), with `x8jax.env.draw_turbulence_normals`. This times that draw alone at a
+instead of two), with `x8jax.task.env.draw_turbulence_normals`. This times that draw alone at a
 batch of environments, one scan of steps, against: 0.2.0's split, the 4 normals from the key
 unsplit, a chunk of normals drawn once every ``--chunk`` steps, and the env's draw under JAX's
 other PRNG implementations. Every draw starts from a key split into one per environment, as
@@ -18,7 +18,7 @@ import time
 import jax
 import jax.numpy as jnp
 
-from x8jax.env import draw_turbulence_normals
+from x8jax.task.env import draw_turbulence_normals
 
 
 def variants(chunk: int):

@@ -3,14 +3,14 @@
 A hand-tuned PID on the roll and pitch errors, with more roll gain and less pitch damping than
 the paper's (Table 1), and a roll-to-pitch feed-forward that adds up-elevator in a bank, where
 the lift's vertical share falls. It reads the observation's entries by name
-(`x8jax.env.OBS_NAMES`):
+(`x8jax.task.env.OBS_NAMES`):
 
     python -m experiments score --policy examples/my_controller.py:policy
 """
 
 import numpy as np
 
-from x8jax.env import OBS_NAMES
+from x8jax.task.env import OBS_NAMES
 
 I = {name: OBS_NAMES.index(name) for name in OBS_NAMES}
 SATURATION = 0.5236  # rad: the command is u / saturation, as the paper's PID

@@ -26,8 +26,8 @@ import numpy as np
 from x8jax import PID, PIDGains
 from x8jax.agents import registry
 from x8jax.control import lqr, oracle
-from x8jax.env import EnvParams
-from x8jax.policies import Policy
+from x8jax.task.env import EnvParams
+from x8jax.task.policies import Policy
 
 
 @dataclasses.dataclass(frozen=True)

@@ -7,9 +7,9 @@ steps, every saved seed) or one target (``--target PHI THETA`` in degrees), prin
 metrics, and writes into ``--out`` the trajectory of the first seed on the first target as a PNG
 (roll and pitch with the ±5 deg band, the surfaces) and a CSV, and the metrics as JSON.
 
-``video`` (``--video PATH``, .gif or .mp4) writes that flight as an animation (`x8jax.render`,
+``video`` (``--video PATH``, .gif or .mp4) writes that flight as an animation (`x8jax.visual.render`,
 ``fps`` frames per second of flight); ``flightgear`` (``--flightgear HOST:PORT``) streams it
-to FlightGear as native-FDM packets (`x8jax.flightgear`), ``speed`` times real time.
+to FlightGear as native-FDM packets (`x8jax.visual.flightgear`), ``speed`` times real time.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ import numpy as np
 
 from experiments import figures
 from x8jax import make_params, targets_rad
-from x8jax.evaluate import make_evaluate, seed_statistics
-from x8jax.flight import record_flight
+from x8jax.task.evaluate import make_evaluate, seed_statistics
+from x8jax.visual.flight import record_flight
 
 CSV_COLUMNS = ("time_s", "phi", "theta", "phi_ref", "theta_ref", "aileron", "elevator")
 
@@ -34,7 +34,7 @@ def load_any_policy(path) -> tuple:
     """``(policy, params batch, what it is)`` for a saved policy directory or a paper ``.pt``."""
     path = Path(path)
     if path.suffix == ".pt" and path.is_file():
-        from x8jax.agents.paper_checkpoints import load_paper_checkpoint
+        from x8jax.interop.paper_checkpoints import load_paper_checkpoint
         policy, params, algo = load_paper_checkpoint(path)
         return policy, params, f"the paper's {algo} checkpoint {path}"
     if (path / "policy.json").is_file():
@@ -49,8 +49,8 @@ def fly(policy_path, scenario: str = "nominal", level: str = "off", refs: str | 
         target_deg=None, out_dir: str = "results/fly", key: int = 0, video: str | None = None,
         fps: float = 25.0, flightgear: str | None = None, speed: float = 1.0) -> dict:
     """Fly, print and write as the module docstring says; returns the metrics."""
-    from x8jax import flightgear as fg
-    from x8jax import render
+    from x8jax.visual import flightgear as fg
+    from x8jax.visual import render
     if video is not None:
         render.check_video_path(video)  # before any flying
     if flightgear is not None:

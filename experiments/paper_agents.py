@@ -1,7 +1,7 @@
 """The paper's own trained agents flown in x8jax: ``python -m experiments paper-agents``.
 
 Every checkpoint folder found under the models directory (``ALGO/VARIANT/seed_N.pt``, read by
-`x8jax.agents.paper_checkpoints`) flies the paper's protocol for its variant (`PROTOCOL`): no
+`x8jax.interop.paper_checkpoints`) flies the paper's protocol for its variant (`PROTOCOL`): no
 wind on easy, medium and hard targets for base, CAPS and AVP; the turbulence (Figure 4) or gusts
 (Figure 5) scenario at every level on easy and medium for the wind-trained ``turbulence`` and
 ``gusts`` models, compared with the paper's wind rows (the paper's PPO and SAC wind agents are
@@ -34,7 +34,7 @@ from experiments.runner import (combine_key_sets, load_records, log, save_record
 from experiments.sweeps import NO_WIND_EVALS, WIND_EVALS, Run
 from experiments.tables import CSV_KEYS, fmt, no_wind_tables, wind_table, write_report
 from x8jax import LEVELS, REFERENCE_SETS, evaluate_policy, make_params
-from x8jax.agents.paper_checkpoints import (ALGORITHMS, LAYOUT, SOURCE, available,
+from x8jax.interop.paper_checkpoints import (ALGORITHMS, LAYOUT, SOURCE, available,
                                             load_paper_agents)
 from validation.paper_replay import replay
 

@@ -29,7 +29,7 @@ from experiments.tables import (CSV_KEYS, robustness_tables, set_text, write_csv
 from x8jax import evaluate_policy, make_params, targets_rad
 from x8jax.agents import sharding
 from x8jax.agents.interrupt import Interrupted, check_stop
-from x8jax.evaluate import make_first_seed_rollout, seed_statistics
+from x8jax.task.evaluate import make_first_seed_rollout, seed_statistics
 
 RECORD_KEY = ("controller", "variant", "train_scenario", "preset", "config_id", "scenario",
               "level", "refs", "n_seeds_requested", "n_key_sets")

@@ -8,7 +8,7 @@ beside the PID, the paper's rows and x8jax's published ones.
   evaluation, exactly as the sweeps fly theirs;
 * a pure JAX function ``obs (14,) -> action (2,)``, wrapped as a Policy and flown the same way;
 * any other Python callable ``obs (14,) numpy -> action (2,)`` (numpy, PyTorch, SB3's
-  ``predict``...), flown through the Gymnasium vector environment (`x8jax.gymnasium_env`), one
+  ``predict``...), flown through the Gymnasium vector environment (`x8jax.interop.gymnasium_env`), one
   sub-environment per target, stepped by one jitted call per step; the metrics are computed by
   the protocol's own functions from the recorded steps.
 
@@ -41,9 +41,9 @@ from experiments.paper_values import NO_WIND, paper_value
 from experiments.published import NO_WIND_OURS
 from experiments.runner import combine_key_sets, evaluate_key_sets
 from x8jax import PID, REFERENCE_SETS, PIDGains, Policy, make_params, targets_rad
-from x8jax.env import ACTION_SIZE, OBS_SIZE
-from x8jax.evaluate import Trajectory, episode_metrics, seed_statistics, summarize_episodes
-from x8jax.policies import no_state
+from x8jax.task.env import ACTION_SIZE, OBS_SIZE
+from x8jax.task.evaluate import Trajectory, episode_metrics, seed_statistics, summarize_episodes
+from x8jax.task.policies import no_state
 
 KINDS = ("auto", "policy", "jax", "numpy")
 DEFAULT_OUT = "results/score"
@@ -139,7 +139,7 @@ def fly_numpy(fn, spec: str, scenario: str, level: str, refs: str, seed: int,
     sub-environment per target, masked after an exit as the protocol masks; `seed_statistics`
     of the one "seed" (the callable), as `x8jax.evaluate_policy` gives them."""
     import gymnasium
-    from x8jax.gymnasium_env import env_id
+    from x8jax.interop.gymnasium_env import env_id
     targets = targets_rad(refs)[:num_targets]
     n = len(targets)
     envs = gymnasium.make_vec(env_id(scenario, level), num_envs=n, max_steps=num_steps)

@@ -216,7 +216,7 @@ def robustness_tables(records: list) -> str:
     blocks = ["### Robustness (ours, beyond the paper): avg RMSE, easy / medium references", "",
               "Variants: `caps` the paper's MLP with CAPS, `hist-caps` the last 8 observations "
               "stacked, `gru-caps` a GRU; trained on no wind (`nominal`), the gust mix "
-              "(`gusts_mix`) or randomised airframes (`airframe_mix`, x8jax.airframes).", "",
+              "(`gusts_mix`) or randomised airframes (`airframe_mix`, x8jax.sim.airframes).", "",
               "No wind, nominal airframe:", "",
               "| controller | variant | trained on | seeds | easy | medium | hard |",
               "|---|---|---|---|---|---|---|"]

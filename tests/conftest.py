@@ -25,8 +25,10 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from x8jax import simulator, x8_params
-from x8jax.wind import WindConfig
+from x8jax import x8_params
+
+from x8jax.sim import simulator
+from x8jax.sim.wind import WindConfig
 
 CACHE_VARIABLE = "X8JAX_TEST_COMPILATION_CACHE"
 

@@ -12,7 +12,7 @@ import pytest
 from x8jax import targets_rad
 from x8jax.agents import checkpoint
 from x8jax.agents.trainer import stack_trees, train_from
-from x8jax.evaluate import make_evaluate
+from x8jax.task.evaluate import make_evaluate
 
 
 def models(config, seeds, caps: float, frozen_lr: str):

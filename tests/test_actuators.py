@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from x8jax import x8_params
-from x8jax.actuators import (init_actuators, lag_coefficients, second_order_coefficients,
+from x8jax.sim.actuators import (init_actuators, lag_coefficients, second_order_coefficients,
                              step_actuators)
-from x8jax.params import SURFACE_RATE_LIMIT_200
+from x8jax.sim.params import SURFACE_RATE_LIMIT_200
 
 
 def run_chain(p, commands, throttle_commands=None):

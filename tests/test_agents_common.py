@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from x8jax.agents import ppo, sac
-from x8jax.agents.trainer import EpisodeStats, broadcast_hyper, maybe_evaluate, stack_trees
 from x8jax.agents.networks import init_mlp, mlp, orthogonal_kernel
 from x8jax.agents.normalization import RewardNormalizer
 from x8jax.agents.replay import ReplayBuffer
+from x8jax.agents.trainer import EpisodeStats, broadcast_hyper, maybe_evaluate, stack_trees
 
 
 def gymnasium_normalize_reference(rewards, terminated, gamma, eps=1e-8):

@@ -8,10 +8,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from x8jax import PID, AttitudeEnv, PIDGains, airframes, make_params, simulator
-from x8jax.env import draw_airframe
-from x8jax.params import DEG, x8_params
-from x8jax.scenarios import fixed_target
+from x8jax import PID, AttitudeEnv, PIDGains, make_params
+
+from x8jax.sim import airframes, simulator
+from x8jax.task.env import draw_airframe
+from x8jax.sim.params import DEG, x8_params
+from x8jax.task.scenarios import fixed_target
 
 ENV = AttitudeEnv()
 TARGET = jnp.array([30.0, 15.0]) * DEG

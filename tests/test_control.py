@@ -8,7 +8,7 @@ import pytest
 from x8jax import AttitudeEnv, make_params, rollout_targets, targets_rad
 from x8jax.control import linear, lqr, oracle
 from x8jax.control.trim import trim, trimmed_state
-from x8jax.params import DEG
+from x8jax.sim.params import DEG
 
 
 def test_trim_and_linear_model_in_float64():

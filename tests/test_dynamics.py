@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 from conftest import fly
-from x8jax import simulator, x8_params
-from x8jax.dynamics import (euler_angles, ned_to_body, quaternion_from_euler,
+from x8jax import x8_params
+from x8jax.sim import simulator
+from x8jax.sim.dynamics import (euler_angles, ned_to_body, quaternion_from_euler,
                             rotational_acceleration)
-from x8jax.params import FT, LBF
+from x8jax.sim.params import FT, LBF
 
 LBF_FT = LBF * FT  # N m per lbf ft
 
@@ -107,8 +108,8 @@ def test_interp_clamped_is_jnp_interp_bit_for_bit(x64):
     """The loop-free table lookup (`aero.interp_clamped`) inside the table, on every break point
     and past both ends, in float32 and float64, on the C_L and C_D tables and the turbulence
     exceedance rows."""
-    from x8jax.aero import interp_clamped
-    from x8jax.wind import EXCEEDANCE_ALTITUDES_FT, EXCEEDANCE_SIGMA_FT
+    from x8jax.sim.aero import interp_clamped
+    from x8jax.sim.wind import EXCEEDANCE_ALTITUDES_FT, EXCEEDANCE_SIGMA_FT
 
     with jax.enable_x64(x64):
         dtype = jnp.float64 if x64 else jnp.float32

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from x8jax import AttitudeEnv, PID, PIDGains, make_params, rollout
-from x8jax.env import OBS_NAMES, mirror_action, mirror_obs, scale_obs
-from x8jax.params import DEG
-from x8jax.scenarios import AVP_CLIPS, fixed_target
+from x8jax.task.env import OBS_NAMES
+from x8jax.task.obs_transforms import mirror_action, mirror_obs, scale_obs
+from x8jax.sim.params import DEG
+from x8jax.task.scenarios import AVP_CLIPS, fixed_target
 
 ENV = AttitudeEnv()
 
@@ -273,7 +274,7 @@ def test_auto_reset_of_the_finished_rows_only_gives_each_row_its_own_reset_at_an
 
 def test_turbulence_normals_are_the_keys_standard_normals_bit_for_bit():
     """`draw_turbulence_normals` only changes how XLA fuses the draw, not what it draws."""
-    from x8jax.env import draw_turbulence_normals
+    from x8jax.task.env import draw_turbulence_normals
 
     keys = jax.random.split(jax.random.PRNGKey(3), 64)
     ours = jax.jit(jax.vmap(lambda k: draw_turbulence_normals(k, jnp.float32)))(keys)

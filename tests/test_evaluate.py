@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from x8jax import PID, PIDGains, evaluate_policy, make_params
-from x8jax.evaluate import (Trajectory, episode_metrics, rollout_targets, seed_statistics,
+from x8jax.task.evaluate import (Trajectory, episode_metrics, rollout_targets, seed_statistics,
                             summarize_episodes)
-from x8jax.targets import targets_rad
+from x8jax.task.targets import targets_rad
 
 # Issue 2's acceptance: PID on the paper's no-wind targets (avg RMSE tolerance, fluct tolerance).
 PAPER_PID = {"easy": (0.0229, 0.10, 0.00040), "medium": (0.0612, 0.10, 0.00093),

@@ -9,7 +9,7 @@ import pytest
 
 from experiments.__main__ import main
 from x8jax.agents import checkpoint, ppo
-from x8jax.agents.paper_checkpoints import load_paper_checkpoint
+from x8jax.interop.paper_checkpoints import load_paper_checkpoint
 
 PT = Path(__file__).resolve().parents[2] / "shared/paper-models/ppo/base/seed_1.pt"
 

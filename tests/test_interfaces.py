@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from x8jax import AttitudeEnv, make_params
-from x8jax.gymnax_env import Box, GymnaxAttitudeEnv, observation_bounds
+from x8jax.interop.gymnax_env import Box, GymnaxAttitudeEnv, observation_bounds
 
 gym = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
-from x8jax import gymnasium_env  # noqa: E402
-from x8jax.gymnasium_env import (ENV_IDS, AttitudeGymEnv, AttitudeVectorEnv,  # noqa: E402
+from x8jax.interop import gymnasium_env  # noqa: E402
+from x8jax.interop.gymnasium_env import (ENV_IDS, AttitudeGymEnv, AttitudeVectorEnv,  # noqa: E402
                                  env_id)
 
 NUM_ENVS = 16

@@ -15,8 +15,8 @@ import pytest
 
 import x8jax
 from experiments.paper_values import NO_WIND
-from x8jax.agents.paper_checkpoints import load_paper_agents
-from x8jax.agents.torch_checkpoint import read_torch_file
+from x8jax.interop.paper_checkpoints import load_paper_agents
+from x8jax.interop.torch_checkpoint import read_torch_file
 
 MODELS = Path(__file__).resolve().parents[2] / "shared" / "paper-models"
 needs_models = pytest.mark.skipif(not MODELS.is_dir(), reason=f"no checkpoints at {MODELS}")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from x8jax import PID, PIDGains, fixed_target, make_params, targets_rad
-from x8jax.evaluate import episode_metrics, rollout_episode
+from x8jax.task.evaluate import episode_metrics, rollout_episode
 from validation.jsbsim_rng import turbulence_normals
 from validation.paper_replay import episode_directions, paper_seeds, paper_stream, replay
 

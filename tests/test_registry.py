@@ -18,7 +18,7 @@ from x8jax.agents import checkpoint, registry
 from x8jax.agents.config import PresetConfig
 from x8jax.agents.host_loop import run_training
 from x8jax.agents.trainer import Trainer, train_from
-from x8jax.policies import Policy, no_state
+from x8jax.task.policies import Policy, no_state
 
 ENV = AttitudeEnv()
 

@@ -8,9 +8,9 @@ import pytest
 gymnasium = pytest.importorskip("gymnasium")
 
 import x8jax  # noqa: E402
-import x8jax.gymnasium_env  # noqa: E402,F401  (registers the ids)
-from x8jax import render  # noqa: E402
-from x8jax.flight import record_flight  # noqa: E402
+import x8jax.interop.gymnasium_env  # noqa: E402,F401  (registers the ids)
+from x8jax.visual import render  # noqa: E402
+from x8jax.visual.flight import record_flight  # noqa: E402
 
 STEPS = 40
 WIND_ID = "x8jax/Attitude-turbulence-severe-v0"  # the id tests/test_interfaces.py checks
@@ -38,7 +38,7 @@ def test_the_record_holds_the_flight_and_its_wind(flight):
 
 @pytest.mark.slow  # the rollout's own program: fly's, tested in full below
 def test_record_flight_records_what_the_protocol_flies():
-    from x8jax.evaluate import make_first_seed_rollout
+    from x8jax.task.evaluate import make_first_seed_rollout
     gains = jax.tree.map(lambda x: jnp.asarray(x)[None], x8jax.PIDGains())
     params, target = x8jax.make_params("wind", "moderate"), np.deg2rad([30.0, -10.0])
     record = record_flight(x8jax.PID, gains, params, target, jax.random.PRNGKey(0), STEPS)
@@ -96,11 +96,11 @@ def test_record_video_writes_an_episode_of_a_gymnasium_env(tmp_path):
 def test_render_modes_are_checked(monkeypatch):
     with pytest.raises(ValueError, match="render_mode 'ansi' is not supported; choose one of "
                                          "'rgb_array', 'human'"):
-        x8jax.gymnasium_env.AttitudeGymEnv(render_mode="ansi")
+        x8jax.interop.gymnasium_env.AttitudeGymEnv(render_mode="ansi")
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with pytest.raises(ValueError, match="needs a display"):
-        x8jax.gymnasium_env.AttitudeGymEnv(render_mode="human")
+        x8jax.interop.gymnasium_env.AttitudeGymEnv(render_mode="human")
 
 
 def test_flightgear_stream_carries_the_attitude(flight):
@@ -110,7 +110,7 @@ def test_flightgear_stream_carries_the_attitude(flight):
     import struct
     import threading
 
-    from x8jax import flightgear
+    from x8jax.visual import flightgear
 
     listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     listener.bind(("127.0.0.1", 0))

@@ -58,7 +58,7 @@ def test_a_saved_tdmpc2_planner_plans_as_before(tmp_path):
     """The world model (layers in tuples) survives the policy format with its tree structure;
     the planner loaded from it gives the same actions and mean."""
     from x8jax.agents import checkpoint
-    from x8jax.env import ACTION_SIZE, OBS_SIZE
+    from x8jax.task.env import ACTION_SIZE, OBS_SIZE
     config = tdmpc2.TDMPC2Config.preset("tiny")
     params = jax.jit(jax.vmap(lambda k: tdmpc2.init_params(config, k, OBS_SIZE, ACTION_SIZE)))(
         jax.random.split(jax.random.PRNGKey(0), 2))

@@ -25,7 +25,7 @@ from experiments.__main__ import main
 from x8jax.agents import interrupt, ppo, ranges, registry
 from x8jax.agents.config import PresetConfig
 from x8jax.agents.trainer import Trainer
-from x8jax.policies import Policy, no_state
+from x8jax.task.policies import Policy, no_state
 
 ROOT = Path(__file__).resolve().parents[1]
 

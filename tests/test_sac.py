@@ -15,9 +15,9 @@ from model_free_checks import (check_api_boundaries_fail_clearly, check_determin
                                check_saved_policy_evaluates_identically, final, models,
                                module_fixtures)
 from x8jax import AttitudeEnv, fixed_target, make_params, targets_rad
-from x8jax.env import mirror_action, mirror_obs, scale_obs
 from x8jax.agents import sac
-from x8jax.params import DEG
+from x8jax.task.obs_transforms import mirror_action, mirror_obs, scale_obs
+from x8jax.sim.params import DEG
 
 # A short no-wind task: 4 s episodes, targets of the easy class, 10k steps per model.
 EASY = jnp.array([30.0, 20.0]) * DEG

@@ -15,8 +15,8 @@ from x8jax.agents.tdmpc2.losses import running_scale
 from x8jax.agents.tdmpc2.planner import held, initial_mean, plan, planner_policy
 from x8jax.agents.tdmpc2.train import (collect_actions, empty_replay, env_step, init_state,
                                        make_optimizers, sample_batch)
-from x8jax.env import ACTION_SIZE, OBS_NAMES, OBS_SIZE
-from x8jax.policies import Policy
+from x8jax.task.env import ACTION_SIZE, OBS_NAMES, OBS_SIZE
+from x8jax.task.policies import Policy
 
 TINY = tdmpc2.TDMPC2Config.preset("tiny")
 ALGORITHM = registry.get("tdmpc2")

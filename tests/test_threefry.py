@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from jax.extend.random import threefry_2x32
 
-from x8jax import AttitudeEnv, make_params, threefry
+from x8jax import AttitudeEnv, make_params
+
+from x8jax.sim import threefry
 
 # Random123's known answers for Threefry-2x32-20: (key, counter) -> output.
 KNOWN_ANSWERS = [
@@ -44,7 +46,8 @@ def test_a_jax_without_the_hook_keeps_its_lowering_with_a_warning(monkeypatch):
 DRAWS = """
 import json, os, sys
 import jax, numpy as np
-from x8jax import AttitudeEnv, make_params, threefry
+from x8jax import AttitudeEnv, make_params
+from x8jax.sim import threefry
 
 def draws():
     key = jax.random.PRNGKey(2024)

@@ -13,9 +13,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from x8jax import PID, PIDGains, atmosphere, fixed_target, make_params
-from x8jax.evaluate import rollout
-from x8jax.params import FT
+from x8jax import PID, PIDGains, fixed_target, make_params
+
+from x8jax.sim import atmosphere
+from x8jax.task.evaluate import rollout
+from x8jax.sim.params import FT
 from validation.jsbsim_model import EARTHS, FLAT_RADIUS, SLUG, write_aircraft
 from validation.jsbsim_rng import JSBSimNormals, turbulence_normals
 from validation.runner import STATES, fly_jax, load_x8, make_plan, start_jsbsim

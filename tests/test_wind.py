@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from x8jax import AttitudeEnv, make_params
-from x8jax.wind import (GustProfile, WindConfig, dryden_filters, stationary_covariance,
+from x8jax.sim.wind import (GustProfile, WindConfig, dryden_filters, stationary_covariance,
                         stationary_turbulence, step_gust, step_turbulence, turbulence_scales)
 
 LEVEL_SIGMAS = {1: (2.08, 0.12), 2: (2.91, 0.17), 3: (5.44, 0.31)}  # environment.md, 600 m

@@ -21,9 +21,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from x8jax.params import FT, X8Params
-from x8jax.env import AttitudeEnv
-from x8jax.wind import turbulence_scales
+from x8jax.sim.params import FT, X8Params
+from x8jax.task.env import AttitudeEnv
+from x8jax.sim.wind import turbulence_scales
 from validation.jsbsim_model import check_earth, flat_planet_gravity, write_aircraft
 from validation.jsbsim_rng import turbulence_normals
 from validation.runner import (DT, ENV, INITIAL_ALTITUDE, STATES, fly_jax, fly_jsbsim, load_x8,

@@ -23,7 +23,7 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
-from x8jax.params import FT, LBF, X8Params
+from x8jax.sim.params import FT, LBF, X8Params
 
 EARTHS = ("flat", "wgs84")
 AIRCRAFT = "x8"
@@ -102,7 +102,7 @@ def linear(*terms) -> str:
 
 
 def gryte_blend(p: X8Params) -> str:
-    """Gryte's stall blend sigma(alpha), exponents clipped to +-60 as in `x8jax.aero`."""
+    """Gryte's stall blend sigma(alpha), exponents clipped to +-60 as in `x8jax.sim.aero`."""
     def clipped_exp(inner: str) -> str:
         return op("exp", op("max", value(-60.0), op("min", value(60.0), inner)))
     e_minus = clipped_exp(product(value(-p.stall_m), total(ALPHA, value(-p.stall_alpha0))))
@@ -112,7 +112,7 @@ def gryte_blend(p: X8Params) -> str:
 
 
 def static_coefficients(p: X8Params):
-    """The alpha-only parts of C_L, C_D, C_m as JSBSim expressions (see `x8jax.aero`)."""
+    """The alpha-only parts of C_L, C_D, C_m as JSBSim expressions (see `x8jax.sim.aero`)."""
     if p.aero_model == "table":
         cm = total(value(p.cm_0), product(value(p.cm_alpha), ALPHA))
         return table("aero/alpha-rad", np.asarray(p.cl_table)), \

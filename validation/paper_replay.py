@@ -18,7 +18,7 @@ JSBSim 1.1.13 never reset its turbulence filters, so the filter state runs on fr
 episode and level to level: zero at the very start, frozen through "off" (nothing is drawn). An
 episode that leaves its bounds is flown again with the same seed from the filter state it
 ended in, as the paper deleted and reflew such episodes, up to ``max_attempts`` attempts; one
-still out of bounds then counts as `x8jax.evaluate` counts it.
+still out of bounds then counts as `x8jax.task.evaluate` counts it.
 
 The filters' airspeed follows the settings: by default (``turbulence_airspeed="true"``) JSBSim
 1.1.13's, the previous frame's true airspeed with the turbulence in it, which
@@ -28,7 +28,7 @@ airspeed, relative to the steady wind and gust, the replay of severe turbulence 
 
 The host builds each level's per-episode inputs with numpy; one jitted program per level scans
 the episodes, carrying the filter state (and the stream position), vmapped over the policy's
-seed axis as `x8jax.evaluate.make_evaluate`.
+seed axis as `x8jax.task.evaluate.make_evaluate`.
 """
 
 from __future__ import annotations
@@ -41,12 +41,12 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from x8jax.env import EnvParams
-from x8jax.evaluate import episode_metrics, rollout_episode, seed_statistics, summarize_episodes
-from x8jax.policies import Policy
-from x8jax.scenarios import MIX_SCENARIOS, fixed_target, make_params
-from x8jax.targets import targets_rad
-from x8jax.wind import LEVELS
+from x8jax.task.env import EnvParams
+from x8jax.task.evaluate import episode_metrics, rollout_episode, seed_statistics, summarize_episodes
+from x8jax.task.policies import Policy
+from x8jax.task.scenarios import MIX_SCENARIOS, fixed_target, make_params
+from x8jax.task.targets import targets_rad
+from x8jax.sim.wind import LEVELS
 from validation.jsbsim_rng import NORMALS_PER_FRAME, NORMALS_PER_RUN_IC, JSBSimNormals
 
 PROTOCOLS = ("reseed", "continuous")

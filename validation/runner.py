@@ -26,12 +26,12 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from x8jax import simulator
-from x8jax.dynamics import euler_angles
-from x8jax.env import EnvParams, airspeed_throttle, observation
-from x8jax.params import FT, X8Params
-from x8jax.policies import PID, PIDGains, Policy
-from x8jax.wind import GustProfile, WindConfig, gust_trigger, steady_wind_heading
+from x8jax.sim import simulator
+from x8jax.sim.dynamics import euler_angles
+from x8jax.task.env import EnvParams, airspeed_throttle, observation
+from x8jax.sim.params import FT, X8Params
+from x8jax.task.policies import PID, PIDGains, Policy
+from x8jax.sim.wind import GustProfile, WindConfig, gust_trigger, steady_wind_heading
 from validation.jsbsim_model import (AIRCRAFT, COMMANDS, SURFACE_POSITIONS, THROTTLE_POSITION,
                                      check_earth, write_aircraft)
 

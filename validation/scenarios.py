@@ -21,9 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from x8jax.params import X8Params, x8_params
-from x8jax.targets import targets_deg
-from x8jax.wind import LEVEL_EXCEEDANCE_ROW, LEVEL_TURBULENCE_W20, LEVEL_WIND_SPEED, level_index
+from x8jax.sim.params import X8Params, x8_params
+from x8jax.task.targets import targets_deg
+from x8jax.sim.wind import LEVEL_EXCEEDANCE_ROW, LEVEL_TURBULENCE_W20, LEVEL_WIND_SPEED, level_index
 from validation.runner import DT, ENV, make_plan, Plan
 
 KINDS = ("open_loop", "pid", "wind", "gust", "turbulence_trace", "turbulence_stats")

@@ -17,7 +17,7 @@ that left its bounds mid-window) are zeroed rather than applied.
 The policy is PPO's actor network (the same 64-64 tanh MLP and orthogonal init), with two
 changes a gradient needs: the action is squashed by tanh rather than clipped (a clipped action
 passes no gradient once it saturates), and the observation is centred and scaled by the fixed
-`x8jax.env.scale_obs` (the airspeed, about 60 km/h, would otherwise saturate the first layer).
+`x8jax.task.obs_transforms.scale_obs` (the airspeed, about 60 km/h, would otherwise saturate the first layer).
 The critic's head starts at gain 0.01, so the bootstrap starts near zero rather than at a
 random function whose gradient would steer the first windows. Presets are ours (``fast``,
 ``quick``, ``tiny``; ``paper`` is the experiments' name for the full budget and takes
@@ -37,12 +37,13 @@ from flax import struct
 
 from x8jax.agents import registry
 from x8jax.agents.config import PresetConfig, check_positive
+from x8jax.agents.networks import init_mlp, mlp
 from x8jax.agents.trainer import (EpisodeStats, Trainer, adam, finite_obs, make_periodic_eval,
                                   maybe_evaluate, mean_finished, model_hyper, reset_envs,
                                   train_from)
-from x8jax.agents.networks import init_mlp, mlp
-from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams, scale_obs
-from x8jax.policies import Policy, no_state
+from x8jax.task.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
+from x8jax.task.obs_transforms import scale_obs
+from x8jax.task.policies import Policy, no_state
 
 @struct.dataclass
 class APGHyper:

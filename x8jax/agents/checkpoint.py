@@ -8,7 +8,7 @@ Format: a directory holding
   nested dict of arrays written by `flax.serialization.msgpack_serialize`.
 
 ``load_policy(path)`` gives back the `Policy`, the parameter batch and the config, ready for
-`x8jax.evaluate.evaluate_policy`.
+`x8jax.task.evaluate.evaluate_policy`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import jax.numpy as jnp
 from flax import serialization
 
 from x8jax.agents import registry
-from x8jax.policies import Policy
+from x8jax.task.policies import Policy
 
 FORMAT, VERSION = "x8jax-policy", 1
 

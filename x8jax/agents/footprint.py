@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 
 from x8jax.agents.trainer import empty_metrics
-from x8jax.env import ACTION_SIZE, OBS_SIZE
+from x8jax.task.env import ACTION_SIZE, OBS_SIZE
 
 GIB = 2 ** 30
 

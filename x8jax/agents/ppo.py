@@ -44,15 +44,15 @@ from flax import struct
 
 from x8jax.agents import registry
 from x8jax.agents.config import PresetConfig, check_positive
-from x8jax.agents.trainer import (EpisodeStats, Trainer, adam, finite_obs, make_periodic_eval,
-                                  maybe_evaluate, mean_finished, model_hyper, reset_envs,
-                                  train_from)
 from x8jax.agents.memory import (MEMORIES, flat_history, gru_sequence, gru_step, init_gru,
                                  push_history)
 from x8jax.agents.networks import init_mlp, mlp, normal_entropy, normal_log_prob
 from x8jax.agents.normalization import RewardNormalizer
-from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
-from x8jax.policies import Policy, no_state
+from x8jax.agents.trainer import (EpisodeStats, Trainer, adam, finite_obs, make_periodic_eval,
+                                  maybe_evaluate, mean_finished, model_hyper, reset_envs,
+                                  train_from)
+from x8jax.task.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
+from x8jax.task.policies import Policy, no_state
 
 TRUNCATION_BOOTSTRAPS = ("final_obs", "next_episode")  # see `advantages_and_returns`
 

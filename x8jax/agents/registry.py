@@ -19,8 +19,8 @@ from typing import Any, Callable, Mapping
 
 import jax.numpy as jnp
 
-from x8jax.env import EnvParams
-from x8jax.policies import Policy
+from x8jax.task.env import EnvParams
+from x8jax.task.policies import Policy
 
 # The paper's seeds name the first five models' PRNG keys (another framework's random streams
 # cannot be matched); further models get 10000 + i.

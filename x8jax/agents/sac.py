@@ -14,7 +14,7 @@ observation as ``next_obs`` and only termination zeroes the next value. CAPS add
 Opt-in settings of ours (off in ``paper``; the ``fast`` preset uses them, docs/sac.md):
 ``num_envs`` environments per vector step, ``updates_per_step`` updates after each,
 LayerNorm critics (``critic_layer_norm``), n-step targets (``n_step``, `n_step_transition`),
-the observation centred and scaled (``obs_scaling``, `x8jax.env.scale_obs`: the agent, its
+the observation centred and scaled (``obs_scaling``, `x8jax.task.obs_transforms.scale_obs`: the agent, its
 buffer and its evaluation policy see only scaled observations) and half of each batch mirrored
 left-right (``mirror_augment``, `mirror_half`).
 
@@ -40,15 +40,15 @@ from flax import struct
 
 from x8jax.agents import registry
 from x8jax.agents.config import PresetConfig, check_positive
-from x8jax.agents.trainer import (EpisodeStats, Trainer, adam, finite_obs, make_periodic_eval,
-                                  maybe_evaluate, mean_finished, model_hyper, reset_envs,
-                                  train_from)
 from x8jax.agents.networks import init_mlp, mlp, normal_log_prob
 from x8jax.agents.normalization import RewardNormalizer
 from x8jax.agents.replay import ReplayBuffer
-from x8jax.env import (ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams, mirror_action, mirror_obs,
-                       scale_obs)
-from x8jax.policies import Policy, no_state
+from x8jax.agents.trainer import (EpisodeStats, Trainer, adam, finite_obs, make_periodic_eval,
+                                  maybe_evaluate, mean_finished, model_hyper, reset_envs,
+                                  train_from)
+from x8jax.task.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
+from x8jax.task.obs_transforms import mirror_action, mirror_obs, scale_obs
+from x8jax.task.policies import Policy, no_state
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
@@ -87,7 +87,7 @@ class SACConfig(PresetConfig):
     updates_per_step: int = 1  # gradient updates (Q, and the delayed policy) per vector step
     critic_layer_norm: bool = False  # LayerNorm in the twin Qs' hidden layers
     n_step: int = 1  # n-step TD targets (1: the paper's one-step target)
-    obs_scaling: bool = False  # the airspeed centred and scaled (x8jax.env.scale_obs)
+    obs_scaling: bool = False  # the airspeed centred and scaled (x8jax.task.obs_transforms.scale_obs)
     mirror_augment: bool = False  # half of each batch mirrored left-right (`mirror_half`)
     eval_every: int = 50  # iterations between periodic evaluations (and after the last)
     eval_targets: int = 4  # per reference set (easy, medium)
@@ -338,7 +338,7 @@ def skip_policy_update(s: SACState, batch, key):
 
 def mirror_half(batch: dict) -> dict:
     """The batch with its second half replaced by those transitions' mirror images
-    (`x8jax.env.mirror_obs`, `mirror_action`; rewards and flags stay): every transition's mirror
+    (`x8jax.task.obs_transforms.mirror_obs`, `mirror_action`; rewards and flags stay): every transition's mirror
     is a transition of the same task, so the learner sees both sides of each flight. The samples
     are drawn independently, so the second half is as good as a random half."""
     half = batch["obs"].shape[0] // 2

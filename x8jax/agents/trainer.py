@@ -24,10 +24,10 @@ import numpy as np
 import optax
 from flax import struct
 
-from x8jax.env import EnvParams
-from x8jax.evaluate import episode_metrics, rollout_targets, summarize_episodes
-from x8jax.policies import Policy
-from x8jax.targets import targets_rad
+from x8jax.task.env import EnvParams
+from x8jax.task.evaluate import episode_metrics, rollout_targets, summarize_episodes
+from x8jax.task.policies import Policy
+from x8jax.task.targets import targets_rad
 
 
 class Trainer(NamedTuple):

@@ -20,10 +20,10 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from x8jax import simulator
-from x8jax.actuators import ActuatorState, init_actuators, step_actuators
-from x8jax.dynamics import fill_histories, ned_to_body, quaternion_from_euler
-from x8jax.env import KMH, AttitudeEnv, EnvParams, EnvState, airspeed_throttle
+from x8jax.sim import simulator
+from x8jax.sim.actuators import ActuatorState, init_actuators, step_actuators
+from x8jax.sim.dynamics import fill_histories, ned_to_body, quaternion_from_euler
+from x8jax.task.env import KMH, AttitudeEnv, EnvParams, EnvState, airspeed_throttle
 
 STATE_NAMES = ("phi", "theta", "p", "q", "r", "airspeed", "alpha", "beta",
                "aileron_input_1", "elevator_input_1", "aileron_input_2", "elevator_input_2",
@@ -106,7 +106,7 @@ def linearize(env_params: EnvParams, reference: EnvState, u=None) -> LinearModel
 
 def observed_state(obs, memory) -> jnp.ndarray:
     """The `STATE_NAMES` vector a controller knows: the flight state and error integrals from
-    the observation (`x8jax.env.OBS_NAMES`), the actuator chain and the airspeed PI's integral
+    the observation (`x8jax.task.env.OBS_NAMES`), the actuator chain and the airspeed PI's integral
     from ``memory`` (`ControllerMemory`), which tracks them exactly from its own commands."""
     a = memory.actuators
     return jnp.concatenate([obs[0:2], obs[3:6], jnp.stack([obs[2] / KMH, obs[8], obs[9]]),

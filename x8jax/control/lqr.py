@@ -27,9 +27,9 @@ from flax import struct
 
 from x8jax.control import linear
 from x8jax.control.trim import trim, trimmed_state
-from x8jax.env import EnvParams
-from x8jax.params import DEG
-from x8jax.policies import Policy
+from x8jax.task.env import EnvParams
+from x8jax.sim.params import DEG
+from x8jax.task.policies import Policy
 
 
 @dataclasses.dataclass(frozen=True)

@@ -33,9 +33,9 @@ from x8jax.agents.tdmpc2.config import TDMPC2Config
 from x8jax.agents.tdmpc2.planner import initial_mean, plan
 from x8jax.agents.tdmpc2.world_model import ModelFunctions
 from x8jax.control import linear
-from x8jax.env import ACTION_SIZE, AttitudeEnv, EnvParams, EnvState
-from x8jax.policies import Policy
-from x8jax.scenarios import make_params
+from x8jax.task.env import ACTION_SIZE, AttitudeEnv, EnvParams, EnvState
+from x8jax.task.policies import Policy
+from x8jax.task.scenarios import make_params
 
 ENV = AttitudeEnv()
 

@@ -22,12 +22,12 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from x8jax import simulator
-from x8jax.actuators import ActuatorState
-from x8jax.dynamics import RigidBody, fill_histories, ned_to_body, quaternion_from_euler
-from x8jax.env import KMH, AttitudeEnv, EnvParams, EnvState
-from x8jax.params import X8Params
-from x8jax.scenarios import fixed_target
+from x8jax.sim import simulator
+from x8jax.sim.actuators import ActuatorState
+from x8jax.sim.dynamics import RigidBody, fill_histories, ned_to_body, quaternion_from_euler
+from x8jax.task.env import KMH, AttitudeEnv, EnvParams, EnvState
+from x8jax.sim.params import X8Params
+from x8jax.task.scenarios import fixed_target
 
 UNKNOWNS = ("alpha", "beta", "yaw_rate", "aileron", "elevator", "throttle")
 

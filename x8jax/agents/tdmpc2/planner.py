@@ -28,10 +28,10 @@ import jax.numpy as jnp
 from x8jax.agents.tdmpc2.config import TDMPC2Config
 from x8jax.agents.tdmpc2.world_model import (ModelFunctions, encode, model_functions,
                                               prior_mean_action)
-from x8jax.env import ACTION_SIZE
-from x8jax.evaluate import evaluate_policy
-from x8jax.policies import Policy
-from x8jax.scenarios import make_params
+from x8jax.task.env import ACTION_SIZE
+from x8jax.task.evaluate import evaluate_policy
+from x8jax.task.policies import Policy
+from x8jax.task.scenarios import make_params
 
 
 def sequence_values(config: TDMPC2Config, model: ModelFunctions, params, z, actions, key):

@@ -35,13 +35,13 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from x8jax.agents.trainer import EpisodeStats, Trainer, mean_finished, train_from
 from x8jax.agents.replay import ReplayBuffer
 from x8jax.agents.tdmpc2 import world_model as wm
 from x8jax.agents.tdmpc2.config import TDMPC2Config
 from x8jax.agents.tdmpc2.losses import Batch, policy_loss, world_model_loss
 from x8jax.agents.tdmpc2.planner import evaluation_policy, initial_mean, plan
-from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
+from x8jax.agents.trainer import EpisodeStats, Trainer, mean_finished, train_from
+from x8jax.task.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
 
 
 def make_optimizers(config: TDMPC2Config):

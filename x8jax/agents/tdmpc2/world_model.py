@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from x8jax.agents.tdmpc2.config import TDMPC2Config
-from x8jax.env import scale_obs
+from x8jax.task.obs_transforms import scale_obs
 
 MODEL_PARTS = ("encoder", "dynamics", "reward", "q")  # trained by the world-model loss
 LAYER_NORM_EPS = 1e-5

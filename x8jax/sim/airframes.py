@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from x8jax.params import X8Params
+from x8jax.sim.params import X8Params
 
 # X8Params field -> relative half-width of its factor; the order is the factor vector's.
 RANGES = {

@@ -68,9 +68,9 @@ def pack(values: dict) -> bytes:
 
 def packets(record, surface_limit: float, start=DEFAULT_START, every: int = 1,
             unix_time: int | None = None) -> list:
-    """The packets of every ``every``-th step of ``record`` (a host `x8jax.flight.FlightRecord`,
+    """The packets of every ``every``-th step of ``record`` (a host `x8jax.visual.flight.FlightRecord`,
     (steps, ...)); surfaces are normalised by ``surface_limit`` [rad]."""
-    from x8jax.render import flown_steps
+    from x8jax.visual.render import flown_steps
     lat0, lon0 = np.deg2rad(start)
     now = int(time.time()) if unix_time is None else unix_time
     out = []

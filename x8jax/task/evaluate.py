@@ -19,10 +19,10 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from x8jax.env import AttitudeEnv, EnvParams
-from x8jax.policies import Policy
-from x8jax.scenarios import fixed_target
-from x8jax.targets import targets_rad
+from x8jax.task.env import AttitudeEnv, EnvParams
+from x8jax.task.policies import Policy
+from x8jax.task.scenarios import fixed_target
+from x8jax.task.targets import targets_rad
 
 
 @struct.dataclass
@@ -54,7 +54,7 @@ def rollout_episode(policy: Policy, policy_params, env_params: EnvParams, key, n
     and ``turbulence`` (6,) is the filter state to start from (see `AttitudeEnv.reset`): what a
     replay of given random numbers needs. ``record`` makes each step's entry from
     ``(obs, state, action, info, alive)``: a `Trajectory` by default, more for a replay
-    (`x8jax.flight.flight_record`).
+    (`x8jax.visual.flight.flight_record`).
     """
     key_reset, key_policy, key_steps = jax.random.split(key, 3)
     obs, state = env.reset(key_reset, env_params, turbulence)

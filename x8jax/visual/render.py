@@ -1,4 +1,4 @@
-"""Frames of a recorded flight (`x8jax.flight.FlightRecord`) as RGB images, and videos of them.
+"""Frames of a recorded flight (`x8jax.visual.flight.FlightRecord`) as RGB images, and videos of them.
 
 A frame is a numpy ``uint8`` array (height, width, 3) drawn by matplotlib's Agg canvas: on the
 left an attitude indicator (the horizon moves, the aircraft symbol stays; the magenta symbol

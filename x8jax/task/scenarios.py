@@ -11,7 +11,7 @@ Scenarios (``level`` is one of off, light, moderate, severe):
   U(0, 23) m/s, nominal targets (|phi| <= 45, |theta| <= 25 deg).
 * ``gusts_mix`` -- training mix: gust peak U(0, 23) m/s per reset, nominal targets.
 
-Airframe scenarios (`AIRFRAME_SCENARIOS`, beyond the paper, ours; see `x8jax.airframes`), no wind
+Airframe scenarios (`AIRFRAME_SCENARIOS`, beyond the paper, ours; see `x8jax.sim.airframes`), no wind
 and the no-wind training targets:
 
 * ``airframe_mix`` -- training mix: a perturbed airframe per reset at the full `airframes.RANGES`
@@ -39,10 +39,10 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from x8jax.airframes import LEVEL_SCALE
-from x8jax.env import TURBULENCE_STARTS, EnvParams, WindDistribution, check_switches
-from x8jax.params import DEG, x8_params
-from x8jax.wind import LEVEL_WIND_SPEED, LEVELS, level_index
+from x8jax.sim.airframes import LEVEL_SCALE
+from x8jax.task.env import TURBULENCE_STARTS, EnvParams, WindDistribution, check_switches
+from x8jax.sim.params import DEG, x8_params
+from x8jax.sim.wind import LEVEL_WIND_SPEED, LEVELS, level_index
 
 SCENARIOS = ("nominal", "wind", "turbulence", "gusts", "turbulence_mix", "gusts_mix")
 MIX_SCENARIOS = ("turbulence_mix", "gusts_mix")

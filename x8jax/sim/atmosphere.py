@@ -9,7 +9,7 @@ JSBSim's ``atmosphere/rho-slugs_ft3`` to about 1e-11 (the textbook values differ
 
 import jax.numpy as jnp
 
-from x8jax.params import FT, LBF
+from x8jax.sim.params import FT, LBF
 
 SEA_LEVEL_TEMPERATURE = 288.15  # K
 SEA_LEVEL_PRESSURE = 2116.228 * LBF / FT**2  # Pa (JSBSim's 2116.228 psf)

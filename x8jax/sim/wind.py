@@ -12,8 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from x8jax.aero import interp_clamped
-from x8jax.params import FT
+from x8jax.sim.aero import interp_clamped
+from x8jax.sim.params import FT
 
 LEVELS = ("off", "light", "moderate", "severe")
 LEVEL_WIND_SPEED = np.array([0.0, 7.0, 15.0, 23.0])  # constant wind and gust peak, m/s

@@ -5,7 +5,7 @@ written against ``gymnax.environments.environment.Environment``: a five-value
 ``step(key, state, action, params) -> (obs, state, reward, done, info)`` with auto-reset,
 ``reset(key, params) -> (obs, state)``, ``default_params`` and ``observation_space(params)`` /
 ``action_space(params)`` returning `Box` spaces. This module gives that interface by wrapping the
-pure functions of `x8jax.env.AttitudeEnv` (nothing is reimplemented), so such code runs on the X8
+pure functions of `x8jax.task.env.AttitudeEnv` (nothing is reimplemented), so such code runs on the X8
 unchanged; gymnax itself is not needed.
 
     env = GymnaxAttitudeEnv(make_params("turbulence", "moderate"))
@@ -16,7 +16,7 @@ unchanged; gymnax itself is not needed.
 ``info`` keeps both, ``final_obs`` (the finished episode's last observation, for bootstrapping
 truncated episodes) and ``discount`` (1: no terminal states).
 
-`observation_bounds` (also used by `x8jax.gymnasium_env`) gives the observation's real bounds.
+`observation_bounds` (also used by `x8jax.interop.gymnasium_env`) gives the observation's real bounds.
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from x8jax.env import ACTION_SIZE, OBS_NAMES, OBS_SIZE, AttitudeEnv, EnvParams, EnvState
-from x8jax.scenarios import make_params
+from x8jax.task.env import ACTION_SIZE, OBS_NAMES, OBS_SIZE, AttitudeEnv, EnvParams, EnvState
+from x8jax.task.scenarios import make_params
 
 
 ANGULAR = ("phi", "theta", "err_phi", "err_theta", "alpha", "beta", "int_err_phi",

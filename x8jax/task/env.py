@@ -6,13 +6,9 @@
 episode in ``info["final_obs"]`` so learners can bootstrap truncated episodes; `step_env` is the
 same step without the reset (the evaluation uses it). The new episode is
 ``reset(fold_in(key, 1))``, which is ``reset(split(key)[1])`` under JAX's default threefry.
-``AttitudeEnv(auto_reset="rows")`` (the default since x8jax 0.2) computes it only for the
-environments whose episode ended (`AttitudeEnv.reset_where`), so a batch costs about what
-`step_env` costs; ``"select"`` (the default before 0.2) computes it for every environment on
-every step and selects it where an episode ended, at two to four times the cost of a batched
-step, but differentiable. Both give each row the same episodes, to float rounding: XLA compiles
-the two programs differently, and rounding differences grow along a trajectory and through
-training.
+``AttitudeEnv(auto_reset="rows")`` (the default) computes it only for the environments whose
+episode ended, ``"select"`` for every one, differentiably (`x8jax.task.auto_reset`). The opt-in
+observation transforms of the learners (scaling, the lateral mirror) are `x8jax.task.obs_transforms`.
 
 Observation (14 values, not normalised): phi, theta [rad]; airspeed [km/h]; p, q, r [rad/s];
 phi_ref - phi, theta_ref - theta [rad]; alpha, beta [rad]; last aileron and elevator command;
@@ -24,7 +20,7 @@ integrals; 6 observation; 7 reward; 8 truncation. No termination: episodes end b
 ``max_steps`` or when the state leaves its bounds (NaN, a body rate beyond ``max_rate``, airspeed
 beyond ``max_airspeed_kmh``).
 
-Airframe randomisation (ours, `x8jax.airframes`): with ``randomize_airframe`` on, each reset
+Airframe randomisation (ours, `x8jax.sim.airframes`): with ``randomize_airframe`` on, each reset
 draws the episode's factors (``EnvState.airframe``) at ``airframe_scale`` from a stream of its
 key that no other draw uses, and the episode flies ``airframes.perturb(params.x8, factors)``;
 off (the default), the airframe is ``params.x8`` and the factors are ones.
@@ -37,14 +33,14 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from x8jax import airframes, simulator
-from x8jax.params import DEG, X8Params
-from x8jax.wind import (LEVEL_EXCEEDANCE_ROW, LEVEL_TURBULENCE_W20, GustProfile, WindConfig,
+from x8jax.sim import airframes, simulator
+from x8jax.task.auto_reset import AUTO_RESETS, reset_where
+from x8jax.sim.params import DEG, X8Params
+from x8jax.sim.wind import (LEVEL_EXCEEDANCE_ROW, LEVEL_TURBULENCE_W20, GustProfile, WindConfig,
                         gust_trigger, stationary_turbulence, steady_wind_heading)
 
 OBS_SIZE = 14
 ACTION_SIZE = 2
-AUTO_RESETS = ("rows", "select")
 KMH = 3.6  # km/h per m/s
 TURBULENCE_STARTS = ("stationary", "zero")
 OBS_NAMES = ("phi", "theta", "airspeed_kmh", "p", "q", "r", "err_phi", "err_theta", "alpha",
@@ -98,7 +94,7 @@ class EnvParams:
     # Bounds.
     max_rate: float = 35.0
     max_airspeed_kmh: float = 400.0
-    # Airframe randomisation (`x8jax.airframes`): the multiplier of its RANGES.
+    # Airframe randomisation (`x8jax.sim.airframes`): the multiplier of its RANGES.
     airframe_scale: float = 0.0
     # Static switches (see `simulator.SimSwitches`): the integrator, the turbulence filters'
     # airspeed, and whether turbulence, gusts and airframe randomisation are simulated at all
@@ -195,7 +191,7 @@ def computed_once(x):
     XLA's CPU fusion copies an elementwise producer into each of its consumers. The
     turbulence normals' inverse-erf polynomial, copied into every fusion that reads the new
     filter state, made a turbulent step 1.3x slower, and 5x once the hash they come from was
-    written out too (`x8jax.threefry`). A reduction is never copied into its consumers, so
+    written out too (`x8jax.sim.threefry`). A reduction is never copied into its consumers, so
     ``x`` summed with zeros over a new axis of two is computed once.
     """
     return jnp.sum(jnp.stack([x, jnp.zeros_like(x)], axis=-1), axis=-1)
@@ -216,47 +212,6 @@ def observation(attitude, airspeed, rates, errors, alpha, beta, last_action, err
     body rates (3,), errors (2,) and their integrals, alpha, beta and the last action."""
     return jnp.concatenate([attitude, jnp.reshape(airspeed * KMH, (1,)), rates, errors,
                             jnp.stack([alpha, beta]), last_action, error_integral])
-
-
-# Ours, for learners that opt in (TD-MPC2's and SAC's ``obs_scaling``, APG always): the
-# airspeed, about 60 km/h, centred on the airspeed loop's 60 km/h reference and scaled by
-# 10 km/h; raw, its constant offset dominates a network's first layer. Every other entry is
-# centred near 0 in its own unit (rad, rad/s, [-1, 1], rad s) and left as it is; the error
-# integrals spread widely only in poor flights (docs/tdmpc2.md has the spreads).
-_AIRSPEED = OBS_NAMES.index("airspeed_kmh")
-OBS_CENTRE = tuple(60.0 if i == _AIRSPEED else 0.0 for i in range(OBS_SIZE))
-OBS_SCALE = tuple(10.0 if i == _AIRSPEED else 1.0 for i in range(OBS_SIZE))
-
-
-def scale_obs(obs):
-    """Observations centred and scaled to unit order (`OBS_CENTRE`, `OBS_SCALE`)."""
-    if jnp.shape(obs)[-1:] != (OBS_SIZE,):
-        raise ValueError(f"observations end in {OBS_SIZE} values ({', '.join(OBS_NAMES)}); "
-                         f"got shape {jnp.shape(obs)}")
-    return (obs - jnp.asarray(OBS_CENTRE, obs.dtype)) / jnp.asarray(OBS_SCALE, obs.dtype)
-
-
-# The lateral mirror (left <-> right), ours, for learners that opt in (SAC's
-# ``mirror_augment``): the X8 and the task are symmetric about the body's x-z plane, so flying
-# the target (-phi_ref, theta_ref) with the aileron commands negated gives the mirrored
-# observations and the same rewards (to the bit without wind, tests/test_env.py). Under wind
-# drawn in random directions (the scenarios' default) and on randomised airframes the mirrored
-# flight is as likely as the flight; a wind set to blow from one side is not mirrored. Mirroring
-# negates the roll-side entries and keeps the rest; it commutes with `scale_obs`, whose centres
-# are zero on every negated entry.
-MIRRORED_OBS = ("phi", "p", "r", "err_phi", "beta", "last_aileron", "int_err_phi")
-OBS_MIRROR = tuple(-1.0 if name in MIRRORED_OBS else 1.0 for name in OBS_NAMES)
-ACTION_MIRROR = (-1.0, 1.0)  # aileron negated, elevator kept
-
-
-def mirror_obs(obs):
-    """The observation (..., 14), raw or scaled, of the mirrored flight."""
-    return obs * jnp.asarray(OBS_MIRROR, obs.dtype)
-
-
-def mirror_action(action):
-    """The action (..., 2) of the mirrored flight."""
-    return action * jnp.asarray(ACTION_MIRROR, action.dtype)
 
 
 def airspeed_throttle(params: EnvParams, airspeed, integral):
@@ -430,73 +385,9 @@ class AttitudeEnv:
         return reset_obs, next_state, reward, terminated, truncated, info
 
     def reset_where(self, done, key, params: EnvParams, obs, state: EnvState):
-        """``reset(fold_in(key, RESET_STREAM), params)`` where ``done``, else ``(obs, state)``.
-
-        ``auto_reset="rows"`` computes the reset only where needed: a `lax.cond` for one
-        environment and, under `vmap` (a custom batching rule), the finished rows gathered in
-        blocks of ``max(1, batch // 16)`` and reset in a while loop, inside a `lax.cond` that
-        skips it when no episode ended (an idle while loop costs a batch of one about two
-        steps' time). Each row's reset is the one the row draws alone. The reset key is derived
-        inside, so only the finished rows pay for it (and a step whose noise key goes unused, no
-        wind, derives none). Derivatives (forward and reverse) pass through the rows that
-        keep running and treat a fresh episode as a constant. ``"select"`` computes the reset
-        for every row and selects, and also differentiates the fresh episode with respect to
-        ``params``."""
+        """``reset(fold_in(key, RESET_STREAM), params)`` where ``done``, else ``(obs, state)``
+        (`x8jax.task.auto_reset.reset_where`, in this env's ``auto_reset`` mode)."""
         def fresh_episode(key, params):
             return self.reset(jax.random.fold_in(key, RESET_STREAM), params)
 
-        if self.auto_reset == "select":
-            reset_obs, reset_state = fresh_episode(key, params)
-            return jax.tree.map(lambda r, x: jnp.where(done, r, x), (reset_obs, reset_state),
-                                (obs, state))
-
-        @jax.custom_batching.custom_vmap
-        def reset_finished(done, key, params, obs, state):
-            return jax.lax.cond(done, lambda: fresh_episode(key, params), lambda: (obs, state))
-
-        @reset_finished.def_vmap
-        def reset_finished_rows(batch, in_batched, done, key, params, obs, state):
-            done, key, obs, state = (
-                jax.tree.map(lambda x, b: x if b else jnp.broadcast_to(x, (batch,) + x.shape),
-                             tree, batched)
-                for tree, batched in zip((done, key, obs, state),
-                                         (in_batched[0], in_batched[1], *in_batched[3:])))
-            params_batched = in_batched[2]
-            params_axes = jax.tree.map(lambda b: 0 if b else None, params_batched)
-            block = max(1, batch // 16)
-
-            def reset_block(carry):
-                pending, obs, state = carry
-                rows = jnp.nonzero(pending, size=block, fill_value=batch)[0]
-                taken = jnp.minimum(rows, batch - 1)
-                row_params = jax.tree.map(lambda x, b: x[taken] if b else x, params,
-                                          params_batched)
-                new_obs, new_state = jax.vmap(fresh_episode, in_axes=(0, params_axes))(
-                    key[taken], row_params)
-                put = lambda old, new: old.at[rows].set(new, mode="drop")
-                return (pending.at[rows].set(False, mode="drop"), put(obs, new_obs),
-                        jax.tree.map(put, state, new_state))
-
-            def reset_blocks():
-                return jax.lax.while_loop(lambda carry: jnp.any(carry[0]), reset_block,
-                                          (done, obs, state))[1:]
-
-            obs, state = jax.lax.cond(jnp.any(done), reset_blocks, lambda: (obs, state))
-            return (obs, state), jax.tree.map(lambda _: True, (obs, state))
-
-        # Reverse mode cannot pass the while loop, so the derivative is given: a finished row's
-        # fresh episode is a constant (as APG's window resets are), a running row passes its
-        # tangent through. The rule is linear in the tangents, so it transposes for `jax.grad`.
-        @jax.custom_jvp
-        def reset_rows(done, key, params, obs, state):
-            return reset_finished(done, key, params, obs, state)
-
-        @reset_rows.defjvp
-        def reset_rows_jvp(primals, tangents):
-            done = primals[0]
-            keep = lambda t: (t if t.dtype == jax.dtypes.float0
-                              else jnp.where(done, jnp.zeros_like(t), t))
-            return reset_rows(*primals), jax.tree.map(keep, tangents[3:])
-
-        return reset_rows(done, key, params, obs, state)
-
+        return reset_where(fresh_episode, self.auto_reset, done, key, params, obs, state)

@@ -1,7 +1,7 @@
 """The paper's published PPO and SAC agents as parameters of this project's policies.
 
 The checkpoints (``MODELS_DIR/ALGO/VARIANT/seed_N.pt``, from `SOURCE`) are read without torch by
-`x8jax.agents.torch_checkpoint` and mapped onto the parameter layout of `x8jax.agents.networks`
+`x8jax.interop.torch_checkpoint` and mapped onto the parameter layout of `x8jax.agents.networks`
 (``dense_i = {"kernel": W.T, "bias": b}``, since a torch layer is ``x @ W.T + b``), so that the
 project's own policies fly them unchanged:
 
@@ -24,9 +24,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from x8jax.agents import ppo, sac
+from x8jax.interop.torch_checkpoint import read_torch_file
 from x8jax.agents.trainer import stack_trees
-from x8jax.agents.torch_checkpoint import read_torch_file
-from x8jax.env import ACTION_SIZE, OBS_SIZE
+from x8jax.task.env import ACTION_SIZE, OBS_SIZE
 
 SOURCE = ("the paper authors' public repository FW-FlightControl, "
           "fw_flightcontrol/models/icinco/ (MIT License), renamed ALGO/VARIANT/seed_N.pt")

@@ -1,10 +1,10 @@
 """What a replay of a flight needs beyond the protocol's `Trajectory`: the full attitude, the
 position, the air data and the wind, recorded step by step.
 
-The recording is a ``record`` hook of `x8jax.evaluate.rollout_episode` (or one call per step in
+The recording is a ``record`` hook of `x8jax.task.evaluate.rollout_episode` (or one call per step in
 the Gymnasium environment when it renders), so the evaluation's own programs, which record a
-`Trajectory` only, stay as they are. The renderer (`x8jax.render`) and the FlightGear stream
-(`x8jax.flightgear`) read a `FlightRecord` of numpy arrays on the host.
+`Trajectory` only, stay as they are. The renderer (`x8jax.visual.render`) and the FlightGear stream
+(`x8jax.visual.flightgear`) read a `FlightRecord` of numpy arrays on the host.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from x8jax import simulator
-from x8jax.evaluate import Trajectory, make_first_seed_rollout, trajectory_record
+from x8jax.sim import simulator
+from x8jax.task.evaluate import Trajectory, make_first_seed_rollout, trajectory_record
 
 
 @struct.dataclass
@@ -33,7 +33,7 @@ class FlightRecord:
 
 
 def flight_record(obs, state, action, info, alive) -> FlightRecord:
-    """A step's `FlightRecord` entry (the ``record`` hook of `x8jax.evaluate.rollout_episode`)."""
+    """A step's `FlightRecord` entry (the ``record`` hook of `x8jax.task.evaluate.rollout_episode`)."""
     sim = state.sim
     return FlightRecord(trajectory=trajectory_record(obs, state, action, info, alive),
                         euler=simulator.attitude(sim), position_ned=sim.body.position,

@@ -13,13 +13,13 @@ import dataclasses
 import jax.numpy as jnp
 from flax import struct
 
-from x8jax import aero, atmosphere
-from x8jax.actuators import ActuatorState, init_actuators, step_actuators
-from x8jax.dynamics import (INTEGRATORS, Derivatives, RigidBody, euler_from_dcm, fill_histories,
+from x8jax.sim import aero, atmosphere
+from x8jax.sim.actuators import ActuatorState, init_actuators, step_actuators
+from x8jax.sim.dynamics import (INTEGRATORS, Derivatives, RigidBody, euler_from_dcm, fill_histories,
                             ned_to_body, propagate_jsbsim, propagate_rk4, quaternion_from_euler,
                             quaternion_rate, rotational_acceleration)
-from x8jax.params import X8Params
-from x8jax.wind import (GustProfile, WindConfig, WindState, init_wind, step_gust,
+from x8jax.sim.params import X8Params
+from x8jax.sim.wind import (GustProfile, WindConfig, WindState, init_wind, step_gust,
                         step_turbulence, turbulence_to_frames)
 
 

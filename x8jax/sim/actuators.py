@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from flax import struct
 
-from x8jax.params import X8Params
+from x8jax.sim.params import X8Params
 
 
 @struct.dataclass

@@ -1,11 +1,11 @@
 """Gymnasium 1.x interfaces to `AttitudeEnv`: a single env, a vector env, registered ids.
 
 For Stable-Baselines3, CleanRL, torchrl and other Gymnasium users (``pip install
-"x8jax[gymnasium]"``). Both classes wrap the pure JAX functions of `x8jax.env.AttitudeEnv`
+"x8jax[gymnasium]"``). Both classes wrap the pure JAX functions of `x8jax.task.env.AttitudeEnv`
 (jitted; the vector env vmaps them over its sub-environments) and hand out numpy arrays.
 
     import gymnasium as gym
-    import x8jax.gymnasium_env  # registers the ids  # noqa: F401
+    import x8jax.interop.gymnasium_env  # registers the ids  # noqa: F401
     env = gym.make("x8jax/Attitude-turbulence-severe-v0")              # AttitudeGymEnv
     envs = gym.make_vec("x8jax/Attitude-nominal-v0", num_envs=16)      # AttitudeVectorEnv
 
@@ -34,11 +34,11 @@ Gymnasium's SyncVectorEnv gives them in that mode.
 Observations are float32 (also under ``jax_enable_x64``) with `observation_bounds`.
 
 Rendering (the single env): ``render_mode="rgb_array"`` makes ``render()`` return the current
-frame of the episode so far (`x8jax.render`: attitude indicator with the target, roll and pitch
+frame of the episode so far (`x8jax.visual.render`: attitude indicator with the target, roll and pitch
 traces with the ±5 deg band, surfaces, wind) as uint8 (368, 720, 3), so
 ``gymnasium.wrappers.RecordVideo`` records it; ``"human"`` shows each step's frame in a
 matplotlib window where a display exists (else a clear error at construction). A rendering env
-records each step's `x8jax.flight.FlightRecord` entry on the host by one more small jitted
+records each step's `x8jax.visual.flight.FlightRecord` entry on the host by one more small jitted
 call (``env.unwrapped.flight_record()`` hands the episode back); without a render mode nothing
 is recorded.
 """
@@ -55,12 +55,12 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from x8jax import render
-from x8jax.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
-from x8jax.flight import flight_record
-from x8jax.gymnax_env import observation_bounds
-from x8jax.scenarios import MIX_SCENARIOS, SCENARIOS, make_params
-from x8jax.wind import LEVELS
+from x8jax.visual import render
+from x8jax.task.env import ACTION_SIZE, OBS_SIZE, AttitudeEnv, EnvParams
+from x8jax.visual.flight import flight_record
+from x8jax.interop.gymnax_env import observation_bounds
+from x8jax.task.scenarios import MIX_SCENARIOS, SCENARIOS, make_params
+from x8jax.sim.wind import LEVELS
 
 NAMESPACE = "x8jax"
 WIND_SCENARIOS = tuple(s for s in SCENARIOS if s != "nominal" and s not in MIX_SCENARIOS)
@@ -151,7 +151,7 @@ def vector_step(key, state, actions, params):
 
 @jax.jit
 def reset_record(obs, state):
-    """The `x8jax.flight.FlightRecord` entry of a reset (the surfaces at rest, no action)."""
+    """The `x8jax.visual.flight.FlightRecord` entry of a reset (the surfaces at rest, no action)."""
     info = {"surfaces": state.sim.actuators.surfaces, "out_of_bounds": jnp.asarray(False)}
     return flight_record(obs, state, jnp.zeros_like(state.last_action), info, jnp.asarray(True))
 
@@ -220,7 +220,7 @@ class AttitudeGymEnv(gymnasium.Env):
             self.render()
 
     def flight_record(self):
-        """The episode so far as a `x8jax.flight.FlightRecord` of host arrays, (steps + 1, ...),
+        """The episode so far as a `x8jax.visual.flight.FlightRecord` of host arrays, (steps + 1, ...),
         the reset first (rendering envs only): to write a video or stream it to FlightGear."""
         if self.render_mode is None or self._recorded == 0:
             raise gymnasium.error.ResetNeeded("flight_record needs a render_mode and a reset")
