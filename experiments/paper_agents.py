@@ -32,7 +32,8 @@ from experiments.paper_values import WIND_VARIANT, paper_value
 from experiments.runner import (combine_key_sets, load_records, log, save_records,
                                 save_trajectories, write_figures, write_json_atomic)
 from experiments.sweeps import NO_WIND_EVALS, WIND_EVALS, Run
-from experiments.tables import CSV_KEYS, fmt, no_wind_tables, wind_table, write_report
+from experiments.reports import CSV_KEYS, write_report
+from experiments.tables import fmt, no_wind_tables, wind_table
 from x8jax import LEVELS, REFERENCE_SETS, evaluate_policy, make_params
 from x8jax.interop.paper_checkpoints import (ALGORITHMS, LAYOUT, SOURCE, available,
                                             load_paper_agents)

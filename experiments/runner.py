@@ -24,8 +24,8 @@ from experiments.paper_values import paper_trained_on, paper_value
 from experiments.presets import key_sets_for, seeds_for
 from experiments.sweeps import expand
 from experiments import figures
-from experiments.tables import (CSV_KEYS, robustness_tables, set_text, write_csv,
-                               write_markdown, write_report)
+from experiments.reports import CSV_KEYS, write_csv, write_markdown, write_report
+from experiments.tables import robustness_tables, set_text
 from x8jax import evaluate_policy, make_params, targets_rad
 from x8jax.agents import sharding
 from x8jax.agents.interrupt import Interrupted, check_stop

@@ -14,8 +14,9 @@ import pytest
 import scipy.stats
 
 from experiments.__main__ import main, parse_overrides
+from experiments.reports import write_report
+from experiments.stats import across_seeds_section, bootstrap_interval
 from experiments.sweeps import expand
-from experiments.tables import across_seeds_section, bootstrap_interval, write_report
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -142,7 +143,7 @@ def test_report_gives_iqm_and_probability_of_improvement_across_seeds(tmp_path):
 
 
 def test_tables_name_the_preset_and_the_settings_a_run_was_given_with_set(tmp_path):
-    from experiments.tables import write_markdown
+    from experiments.reports import write_markdown
     record = {"controller": "tdmpc2", "variant": "base", "train_scenario": "nominal",
               "scenario": "nominal", "level": "off", "refs": "easy", "n_seeds": 2, "rmse": 0.03,
               "roll_rmse": 0.03, "pitch_rmse": 0.02, "fluct": 0.001, "n_out_of_bounds": 0}
