@@ -21,13 +21,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from x8jax import AttitudeEnv, make_params
+from x8jax import LEVELS, AttitudeEnv, make_params
 from x8jax.agents.trainer import stack_trees
 from x8jax.task.auto_reset import AUTO_RESETS
 
 SETTINGS = (("nominal", "off"),
             *((scenario, level) for scenario in ("wind", "turbulence", "gusts")
-              for level in ("light", "moderate", "severe")),
+              for level in LEVELS[1:]),
             ("turbulence_mix", "off"), ("gusts_mix", "off"))
 COUNTS = ("steps", "nonfinite_steps", "episodes", "out_of_bounds_episodes")
 

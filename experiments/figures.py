@@ -11,9 +11,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from experiments.paper_values import paper_trained_on  # noqa: E402
+from experiments.paper_values import WIND_REFS, paper_trained_on  # noqa: E402
+from x8jax.sim.wind import LEVELS  # noqa: E402
 
-LEVELS = ("off", "light", "moderate", "severe")
 BAND_DEG = 5.0
 
 
@@ -36,7 +36,7 @@ def wind_bars(records: list, scenario: str, path: str, label: str = "",
     controllers = sorted({(r["controller"], r["variant"]) for r in rows})
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
     width = 0.8 / max(len(controllers), 1)
-    for ax, refs in zip(axes, ("easy", "medium")):
+    for ax, refs in zip(axes, WIND_REFS):
         for i, (controller, variant) in enumerate(controllers):
             by_level = {r["level"]: r for r in rows if r["refs"] == refs
                         and (r["controller"], r["variant"]) == (controller, variant)}
@@ -115,7 +115,7 @@ def robustness_bars(records: list, path: str, label: str = "") -> bool:
     fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharey="row")
     width = 0.8 / len(runs)
     for row, scenario in enumerate(("gusts", "airframes")):
-        for ax, refs in zip(axes[row], ("easy", "medium")):
+        for ax, refs in zip(axes[row], WIND_REFS):
             for i, run in enumerate(runs):
                 x = np.arange(len(LEVELS)) + (i - (len(runs) - 1) / 2) * width
                 found = [robustness_record(records, run, scenario, level, refs)

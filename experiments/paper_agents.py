@@ -28,7 +28,7 @@ import jax
 import numpy as np
 
 from experiments.controllers import get_controller, obtain
-from experiments.paper_values import WIND_VARIANT, paper_value
+from experiments.paper_values import WIND_REFS, WIND_VARIANT, paper_value
 from experiments.runner import (combine_key_sets, load_records, log, save_records,
                                 save_trajectories, write_figures, write_json_atomic)
 from experiments.sweeps import NO_WIND_EVALS, WIND_EVALS, Run
@@ -52,9 +52,8 @@ SETTING_KEY = EVALUATION_KEY[:-1]
 SUMMARY_CSV_KEYS = CSV_KEYS + ("source", "paper_variant", "n_key_sets", "rmse_spread",
                                "rmse_rel_error", "replay_rmse", "replay_rel_error")
 # The settings each scenario's mean signed error is taken over: (levels, reference sets).
-ERROR_SETTINGS = {"nominal": (("off",), ("easy", "medium", "hard")),
-                  **{s: (("light", "moderate", "severe"), ("easy", "medium"))
-                     for s in ("turbulence", "gusts")}}
+ERROR_SETTINGS = {"nominal": (("off",), REFERENCE_SETS),
+                  **{s: (LEVELS[1:], WIND_REFS) for s in ("turbulence", "gusts")}}
 SPREAD_LABEL = "std over key sets"
 
 

@@ -1,8 +1,12 @@
 """The paper's published numbers (Olivares et al. 2024), for tables beside ours.
 
 Avg RMSE [rad] and actuation fluctuation [rad/step] per (controller, variant, scenario, level,
-refs); RMSE SEM where the paper gives it. Keys use this project's names.
+refs); RMSE SEM where the paper gives it. Keys use this project's names: the wind levels are
+`x8jax.sim.wind.LEVELS`, the reference sets `x8jax.task.targets.REFERENCE_SETS`.
 """
+
+from x8jax.sim.wind import LEVELS
+from x8jax.task.targets import REFERENCE_SETS
 
 # (controller, variant) -> refs -> (rmse, rmse_sem, fluct), no wind (Tables 5 and 6).
 NO_WIND = {
@@ -31,9 +35,11 @@ NO_WIND = {
 TABLE5_NOMINAL = {("pid", "base"): (0.0420, 0.0), ("ppo", "base"): (0.0529, 0.0012),
                   ("sac", "base"): (0.0664, 0.0083), ("tdmpc2", "base"): (0.0381, 0.0010)}
 
-_LEVELS = ("off", "light", "moderate", "severe")
+# The reference sets the paper flies under wind (Figures 4 and 5): easy and medium.
+WIND_REFS = REFERENCE_SETS[:2]
 
-# controller -> refs -> avg RMSE per level (Figures 4 and 5). PPO and SAC with CAPS, TD-MPC AVP.
+# controller -> refs (WIND_REFS) -> avg RMSE per level (LEVELS; Figures 4 and 5). PPO and SAC
+# with CAPS, TD-MPC AVP.
 TURBULENCE = {
     "pid": {"easy": (0.0284, 0.0324, 0.0364, 0.0512), "medium": (0.0701, 0.0725, 0.0774, 0.0938)},
     "ppo": {"easy": (0.0325, 0.0348, 0.0368, 0.0469), "medium": (0.0810, 0.0848, 0.0877, 0.0988)},
@@ -85,7 +91,7 @@ def paper_value(controller: str, variant: str, scenario: str, level: str, refs: 
     levels = table.get(controller, {}).get(refs)
     if levels is None or WIND_VARIANT.get(controller) != variant:
         return {}
-    out = {"paper_rmse": levels[_LEVELS.index(level)]}
+    out = {"paper_rmse": levels[LEVELS.index(level)]}
     if controller == "pid" and refs == "easy":
-        out["paper_fluct"] = PID_FLUCT_EASY[scenario][_LEVELS.index(level)]
+        out["paper_fluct"] = PID_FLUCT_EASY[scenario][LEVELS.index(level)]
     return out

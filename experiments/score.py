@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.paper_values import NO_WIND, paper_value
+from experiments.paper_values import NO_WIND, WIND_REFS, paper_value
 from experiments.published import NO_WIND_OURS
 from experiments.runner import combine_key_sets, evaluate_key_sets
 from x8jax import PID, REFERENCE_SETS, PIDGains, Policy, make_params, targets_rad
@@ -172,8 +172,7 @@ def score_rows(spec: str, scenario: str = "nominal", level: str = "off", refs=No
                num_targets: int | None = None) -> dict:
     """The scored controller's and the PID's metrics on every ``refs`` set, with the paper's
     and x8jax's published rows for the setting: ``{"rows": [...], ...}``."""
-    refs = list(refs or (("easy", "medium", "hard") if scenario == "nominal"
-                         else ("easy", "medium")))
+    refs = list(refs or (REFERENCE_SETS if scenario == "nominal" else WIND_REFS))
     for r in refs:
         if r not in REFERENCE_SETS:
             raise ValueError(f"--refs: unknown reference set {r!r}; choose from "
@@ -296,10 +295,10 @@ def leaderboard(scores_dir: str = LEADERBOARD_SCORES) -> str:
              "| OOB | source |", "|" + "---|" * 9]
     for rank, entry in enumerate(sorted(entries, key=nominal), 1):
         name, source, v = entry
-        oob = [v[r][2] for r in ("easy", "medium", "hard")]
+        oob = [v[r][2] for r in REFERENCE_SETS]
         lines.append(
             f"| {rank} | {name} | {nominal(entry):.4f} | {v['easy'][0]:.4f} | "
             f"{v['medium'][0]:.4f} | {v['hard'][0]:.4f} | "
-            + " / ".join(fmt(v[r][1], 5) for r in ("easy", "medium", "hard"))
+            + " / ".join(fmt(v[r][1], 5) for r in REFERENCE_SETS)
             + f" | {'-' if None in oob else sum(oob)} | {source} |")
     return "\n".join(lines) + "\n"

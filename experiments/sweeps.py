@@ -28,8 +28,9 @@ from __future__ import annotations
 import dataclasses
 
 from experiments.controllers import controller_names, get_controller, paper_controller_names
-
-WIND_LEVELS = ("off", "light", "moderate", "severe")
+from experiments.paper_values import WIND_REFS
+from x8jax.sim.wind import LEVELS
+from x8jax.task.targets import REFERENCE_SETS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,11 +48,11 @@ class Run:
     evaluations: tuple
 
 
-NO_WIND_EVALS = tuple(Evaluation("nominal", "off", refs) for refs in ("easy", "medium", "hard"))
-WIND_EVALS = {scenario: tuple(Evaluation(scenario, level, refs) for refs in ("easy", "medium")
-                              for level in WIND_LEVELS) for scenario in ("turbulence", "gusts")}
-AIRFRAME_EVALS = tuple(Evaluation("airframes", level, refs) for refs in ("easy", "medium")
-                       for level in WIND_LEVELS[1:])  # "off" is the nominal airframe
+NO_WIND_EVALS = tuple(Evaluation("nominal", "off", refs) for refs in REFERENCE_SETS)
+WIND_EVALS = {scenario: tuple(Evaluation(scenario, level, refs) for refs in WIND_REFS
+                              for level in LEVELS) for scenario in ("turbulence", "gusts")}
+AIRFRAME_EVALS = tuple(Evaluation("airframes", level, refs) for refs in WIND_REFS
+                       for level in LEVELS[1:])  # "off" is the nominal airframe
 ROBUSTNESS_EVALS = NO_WIND_EVALS + WIND_EVALS["gusts"] + WIND_EVALS["turbulence"] + AIRFRAME_EVALS
 ROBUSTNESS_TRAINING = ("gusts_mix", "airframe_mix")
 MEMORY_PREFIXES = ("", "hist-", "gru-")  # the MLP, observation history, GRU

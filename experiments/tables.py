@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from experiments.paper_values import (GUSTS, NO_WIND, TURBULENCE, WIND_VARIANT,
+from experiments.paper_values import (GUSTS, NO_WIND, TURBULENCE, WIND_REFS, WIND_VARIANT,
                                       controller_label, paper_trained_on)
 from experiments.stats import with_intervals
-
-LEVELS = ("off", "light", "moderate", "severe")
+from x8jax.sim.wind import LEVELS
+from x8jax.task.targets import REFERENCE_SETS
 
 
 def fmt(value, digits=4):
@@ -199,7 +199,7 @@ def robustness_tables(records: list) -> str:
     for run in runs:
         blocks.append(f"| {' | '.join(run)} | {seeds[run]} | " + " | ".join(
             robustness_cell(records, run, "nominal", "off", refs)
-            for refs in ("easy", "medium", "hard")) + " |")
+            for refs in REFERENCE_SETS) + " |")
     for scenario, title in ROBUSTNESS_SCENARIOS:
         blocks += ["", f"{title}:", "",
                    "| controller | variant | trained on | seeds | " + " | ".join(LEVELS) + " |",
@@ -207,7 +207,7 @@ def robustness_tables(records: list) -> str:
         for run in runs:
             blocks.append(f"| {' | '.join(run)} | {seeds[run]} | " + " | ".join(
                 " / ".join(robustness_cell(records, run, scenario, level, refs)
-                           for refs in ("easy", "medium")) for level in LEVELS) + " |")
+                           for refs in WIND_REFS) for level in LEVELS) + " |")
         paper = {"gusts": GUSTS, "turbulence": TURBULENCE}.get(scenario)
         for controller in ("pid", "ppo") if paper else ():
             values = paper[controller]

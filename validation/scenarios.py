@@ -23,7 +23,8 @@ import numpy as np
 
 from x8jax.sim.params import X8Params, x8_params
 from x8jax.task.targets import targets_deg
-from x8jax.sim.wind import LEVEL_EXCEEDANCE_ROW, LEVEL_TURBULENCE_W20, LEVEL_WIND_SPEED, level_index
+from x8jax.sim.wind import (LEVEL_EXCEEDANCE_ROW, LEVEL_TURBULENCE_W20, LEVEL_WIND_SPEED, LEVELS,
+                            level_index)
 from validation.runner import DT, ENV, make_plan, Plan
 
 KINDS = ("open_loop", "pid", "wind", "gust", "turbulence_trace", "turbulence_stats")
@@ -146,11 +147,11 @@ def all_scenarios() -> list[Scenario]:
                                    ("severe", "up", UP), ("severe", "oblique_up", OBLIQUE_UP)):
         s.append(Scenario(f"gust_{level}_{name}", "gust", target_deg=CRUISE, gust_level=level,
                           gust_direction=direction))
-    for seed, level in enumerate(("light", "moderate", "severe"), start=11):
+    for seed, level in enumerate(LEVELS[1:], start=11):
         s.append(Scenario(f"turbulence_trace_{level}", "turbulence_trace", target_deg=CRUISE,
                           wind_level="light", wind_direction=TURBULENCE_WIND,
                           turbulence_level=level, seed=seed))
-    for seed, level in enumerate(("light", "moderate", "severe"), start=21):
+    for seed, level in enumerate(LEVELS[1:], start=21):
         s.append(Scenario(f"turbulence_stats_{level}", "turbulence_stats", target_deg=CRUISE,
                           wind_level="light", wind_direction=TURBULENCE_WIND,
                           turbulence_level=level, seed=seed))
