@@ -48,16 +48,23 @@ def write_markdown(records: list, path: str) -> None:
         f.write("# Results\n\n" + "\n\n".join(s for s in sections if s) + "\n")
 
 
+# How far a preset's numbers go, named wherever they are shown (tables, reports, figure titles):
+# every preset but ``paper``, the paper's own budgets, is ours.
+PRESET_LABELS = {"quick": "indicative only", "tiny": "smoke run",
+                 "fast": "ours, not the paper's settings"}
+_PRESET_DETAILS = {
+    "quick": "budgets cut to fit a 2-core CPU and fewer seeds; the trained agents are far from "
+             "converged, so compare trends, not values, with the paper.",
+    "tiny": "budgets of seconds; the numbers mean nothing.",
+    "fast": "each agent at its fast setting (SAC: many environments per update, smaller networks "
+            "and batches, LayerNorm critics, n-step targets, batches half mirrored left-right; "
+            "TD-MPC2: see docs/tdmpc2.md; PPO: the paper's), the paper's 750k environment steps "
+            "per seed where the setting keeps them (docs/sac.md).",
+}
 PRESET_NOTES = {
     "paper": "The paper's budgets (750k environment steps) and seeds: comparable with the paper.",
-    "quick": "**Indicative only**: budgets cut to fit a 2-core CPU and fewer seeds; the trained "
-             "agents are far from converged, so compare trends, not values, with the paper.",
-    "tiny": "**Smoke run**: budgets of seconds; the numbers mean nothing.",
-    "fast": "**Ours, not the paper's settings**: each agent at its fast setting (SAC: many "
-            "environments per update, smaller networks and batches, LayerNorm critics, n-step "
-            "targets, batches half mirrored left-right; TD-MPC2: see docs/tdmpc2.md; PPO: the "
-            "paper's), the paper's 750k "
-            "environment steps per seed where the setting keeps them (docs/sac.md).",
+    **{p: f"**{label[0].upper() + label[1:]}**: {_PRESET_DETAILS[p]}"
+       for p, label in PRESET_LABELS.items()},
 }
 
 

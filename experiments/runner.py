@@ -24,7 +24,7 @@ from experiments.paper_values import paper_trained_on, paper_value
 from experiments.presets import key_sets_for, seeds_for
 from experiments.sweeps import expand
 from experiments import figures
-from experiments.reports import CSV_KEYS, write_csv, write_markdown, write_report
+from experiments.reports import CSV_KEYS, PRESET_LABELS, write_csv, write_markdown, write_report
 from experiments.tables import robustness_tables, set_text
 from x8jax import evaluate_policy, make_params, targets_rad
 from x8jax.agents import sharding
@@ -155,8 +155,7 @@ def save_trajectories(out_dir, run, policy, params_batch, eval_key) -> None:
 
 
 # Appended to figure titles, so a figure seen on its own says how far to trust it.
-FIGURE_LABELS = {"quick": " [quick preset: indicative]", "tiny": " [tiny preset: smoke run]",
-                 "fast": " [fast preset: ours, not the paper's settings]"}
+FIGURE_LABELS = {p: f" [{p} preset: {label}]" for p, label in PRESET_LABELS.items()}
 
 
 def figure_label(preset: str, records: list) -> str:
