@@ -3,22 +3,23 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from experiments.paper_values import NO_WIND
 from x8jax import PID, PIDGains, evaluate_policy, make_params
 from x8jax.task.evaluate import (Trajectory, episode_metrics, rollout_targets, seed_statistics,
                             summarize_episodes)
 from x8jax.task.targets import targets_rad
 
-# Issue 2's acceptance: PID on the paper's no-wind targets (avg RMSE tolerance, fluct tolerance).
-PAPER_PID = {"easy": (0.0229, 0.10, 0.00040), "medium": (0.0612, 0.10, 0.00093),
-             "hard": (0.2010, 0.15, 0.00166)}
+# Issue 2's acceptance: PID on the paper's no-wind targets, avg RMSE within these relative
+# tolerances of the paper's (fluctuation within 25 %).
+RMSE_TOLERANCE = {"easy": 0.10, "medium": 0.10, "hard": 0.15}
 
 
 @pytest.mark.parametrize("refs", ["easy", "medium", "hard"])
 def test_pid_reproduces_the_paper_without_wind(refs):
     gains = jax.tree.map(lambda x: jnp.asarray(x)[None], PIDGains())
     m = evaluate_policy(PID, gains, make_params("nominal"), refs)
-    rmse, tol, fluct = PAPER_PID[refs]
-    assert m["rmse"] == pytest.approx(rmse, rel=tol)
+    rmse, _, fluct = NO_WIND[("pid", "base")][refs]
+    assert m["rmse"] == pytest.approx(rmse, rel=RMSE_TOLERANCE[refs])
     assert m["fluct"] == pytest.approx(fluct, rel=0.25)
     assert m["rmse"] == pytest.approx((m["roll_rmse"] + m["pitch_rmse"]) / 2)
     assert m["n_out_of_bounds"] == 0 and m["n_seeds"] == 1 and m["rmse_sem"] is None

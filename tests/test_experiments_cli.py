@@ -12,6 +12,7 @@ import jax
 import pytest
 
 from experiments.__main__ import main
+from experiments.paper_values import NO_WIND
 from x8jax.agents import checkpoint
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -58,8 +59,9 @@ def test_run_pid_on_the_no_wind_sets_writes_summary_and_rerun_skips(tmp_path, ca
         ("nominal", "off", refs) for refs in ("easy", "medium", "hard")]
     assert all(RECORD_KEYS <= set(r) for r in records)
     easy = records[0]
-    assert easy["paper_rmse"] == 0.0229 and easy["rmse"] == pytest.approx(0.0229, rel=0.1)
-    assert "0.0229" in (out_dir / "summary.md").read_text()
+    paper = NO_WIND[("pid", "base")]["easy"][0]
+    assert easy["paper_rmse"] == paper and easy["rmse"] == pytest.approx(paper, rel=0.1)
+    assert f"{paper:.4f}" in (out_dir / "summary.md").read_text()
     assert "Tables 5 and 6" in (out_dir / "summary.md").read_text()
     csv_lines = (out_dir / "summary.csv").read_text().splitlines()
     assert len(csv_lines) == 4 and csv_lines[0].startswith("controller,variant")
@@ -125,7 +127,8 @@ def test_experiments_command_trains_and_records_ppo(whole_sweep):
         (c, "base", refs) for c in ("pid", "ppo") for refs in ("easy", "medium", "hard")}
     record = next(r for r in records if r["controller"] == "ppo")
     assert record["n_seeds"] == 2 and record["train_env_steps"] == 2048
-    assert record["train_seeds"] == [1, 2164] and record["paper_rmse"] == 0.0313
+    assert record["train_seeds"] == [1, 2164]
+    assert record["paper_rmse"] == NO_WIND[("ppo", "base")]["easy"][0]
     assert record["policy_path"].startswith(str(out / "runs" / "ppo-base-nominal-tiny-2seeds-"))
     saved = checkpoint.load_policy(record["policy_path"])
     assert jax.tree.leaves(saved.params)[0].shape[0] == 2

@@ -7,6 +7,10 @@ from pathlib import Path
 import pytest
 
 from experiments.__main__ import main
+from experiments.paper_values import NO_WIND, TURBULENCE
+
+PPO_EASY = NO_WIND[("ppo", "base")]["easy"][0]  # Table 5
+PPO_LIGHT, PID_LIGHT = (TURBULENCE[c]["easy"][1] for c in ("ppo", "pid"))  # Figure 4, light
 
 # Slow tier: the paper's agents through the command line
 pytestmark = pytest.mark.slow
@@ -44,10 +48,10 @@ def test_one_variant_and_the_pid_fly_and_a_rerun_skips(tmp_path, capsys):
                              ("pid", "base", "turbulence", "light", "easy")}
     base = settings[("ppo", "base", "nominal", "off", "easy")]
     assert base["source"] == "paper-checkpoint" and base["seeds"] == [1, 2164, 2989, 4508, 6930]
-    assert base["paper_rmse"] == 0.0313 and abs(base["rmse_rel_error"]) < 0.02
+    assert base["paper_rmse"] == PPO_EASY and abs(base["rmse_rel_error"]) < 0.02
     assert base["n_key_sets"] == 1 and base["rmse_spread"] is None
     wind = settings[("ppo", "turbulence", "turbulence", "light", "easy")]
-    assert wind["paper_variant"] == "caps" and wind["paper_rmse"] == 0.0348  # Figure 4, PPO
+    assert wind["paper_variant"] == "caps" and wind["paper_rmse"] == PPO_LIGHT
     assert wind["n_key_sets"] == 2 and len(wind["rmse_per_key"]) == 2
     assert wind["rmse"] == pytest.approx(sum(wind["rmse_per_key"]) / 2)
     assert wind["rmse_spread"] > 0 and wind["n_seeds"] == 5
@@ -56,14 +60,14 @@ def test_one_variant_and_the_pid_fly_and_a_rerun_skips(tmp_path, capsys):
     assert abs(wind["replay_rel_error"]) < 0.03 and wind["replay_rmse"] != wind["rmse"]
     assert base["replay_rmse"] is None  # no wind: nothing random to replay
     pid = settings[("pid", "base", "turbulence", "light", "easy")]
-    assert pid["source"] == "x8jax" and pid["paper_rmse"] == 0.0324
+    assert pid["source"] == "x8jax" and pid["paper_rmse"] == PID_LIGHT
     assert len(json.loads((out / "evaluations.json").read_text())) == 8
     report = (out / "report.md").read_text()
     assert "Signed error against the paper" in report
     assert "| ppo | turbulence | turbulence |" in report
-    assert "0.0348" in report and "turbulence_bars.png" in report
+    assert f"{PPO_LIGHT:.4f}" in report and "turbulence_bars.png" in report
     assert (out / "summary.csv").read_text().splitlines()[0].endswith("replay_rel_error")
-    assert "0.0313" in (out / "summary.md").read_text()
+    assert f"{PPO_EASY:.4f}" in (out / "summary.md").read_text()
     assert (out / "figures" / "turbulence_bars.png").stat().st_size > 10_000
 
     assert main(argv) == 0
