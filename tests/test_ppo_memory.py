@@ -13,6 +13,8 @@ from x8jax import make_params
 from x8jax.agents import ppo, registry
 from x8jax.agents.host_loop import run_training
 from x8jax.agents.memory import gru_sequence, init_gru, push_history
+from x8jax.agents.networks import normal_log_prob
+from x8jax.task.env import AttitudeEnv
 
 # Episodes of 40 steps, so every 64-step rollout crosses episode starts.
 TASK = make_params("nominal", max_steps=40)
@@ -55,7 +57,7 @@ def test_gru_state_is_zeroed_where_an_episode_starts():
 @pytest.mark.slow  # compiles a memory PPO (ours, opt-in); its units stay fast
 def test_rollout_marks_starts_and_the_history_holds_its_episode_only():
     state = first_state(HISTORY)
-    _, traj = jax.jit(lambda s: ppo.rollout(ppo.AttitudeEnv(), TASK, HISTORY, s,
+    _, traj = jax.jit(lambda s: ppo.rollout(AttitudeEnv(), TASK, HISTORY, s,
                                             jax.random.PRNGKey(3)))(state)
     starts = np.concatenate([np.ones((1, 4), bool), np.asarray(traj["done"][:-1])])
     assert starts[1:].any()  # episodes ended inside the rollout
@@ -76,13 +78,13 @@ def test_gru_training_pass_recomputes_what_acting_computed():
 
     @jax.jit
     def rollout_and_training_pass(state):  # one program: eagerly, each operation compiles alone
-        (_, obs, _, _, memory, start), traj = ppo.rollout(ppo.AttitudeEnv(), TASK, GRU, state,
+        (_, obs, _, _, memory, start), traj = ppo.rollout(AttitudeEnv(), TASK, GRU, state,
                                                           jax.random.PRNGKey(3))
         last = ppo.read_memory(GRU, state.params, memory, obs, start)[2]
         batch = ppo.sequence_batch(state.params, traj, last, GRU.hyper, GRU.sequence_length)
         mean, log_std, values, _ = ppo.recurrent(state.params, batch)
         _, info = ppo.ppo_loss(state.params, batch, GRU.hyper, ppo.recurrent)
-        return traj, batch, ppo.normal_log_prob(batch["action"], mean, log_std), values, info
+        return traj, batch, normal_log_prob(batch["action"], mean, log_std), values, info
 
     traj, batch, log_prob, values, info = rollout_and_training_pass(state)
     assert np.asarray(traj["start"])[1:].any()
