@@ -32,7 +32,7 @@ import jax
 import numpy as np
 
 from benchmarks.tdmpc2_latency import machine
-from experiments.__main__ import config_fields, typed_value
+from experiments.cli_args import config_fields, typed_value
 from x8jax import evaluate_policy, make_params
 from x8jax.agents import checkpoint, registry, tdmpc2
 from x8jax.agents.host_loop import run_training

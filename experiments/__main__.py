@@ -3,7 +3,9 @@
 ``fly`` (one policy on one setting, with ``--video`` and ``--flightgear``), ``score`` (any
 controller on the paper's protocol, `experiments.score`) and ``leaderboard``.
 
-``run`` takes ``--set KEY=VALUE`` (repeatable) to override one field of the trained algorithms'
+``run``, ``list`` and ``fly`` take ``--import MODULE`` (a module or a ``.py`` file, imported
+first, so the controllers it registers can be named: docs/interfaces.md). ``run`` takes
+``--set KEY=VALUE`` (repeatable) to override one field of the trained algorithms'
 preset configs (``ALGO.KEY=VALUE`` for one algorithm), ``--devices N`` to split each training's
 models over N local devices (``--cpu-devices N``: the CPU split into N devices, by default one
 per core), ``--block-size B`` to train them in blocks of B (the same bits on any device count),
@@ -19,16 +21,15 @@ and the command that resumes (`experiments.safety`, `x8jax.agents.interrupt`).
 from __future__ import annotations
 
 import argparse
-import ast
 import contextlib
-import dataclasses
 import os
 import sys
 
 from experiments import safety
-from experiments.controllers import controller_names
-from experiments.presets import PRESETS
+from experiments.cli_args import csv_list, import_modules, parse_overrides
 from experiments.sweeps import SWEEPS, expand
+from x8jax.agents import registry
+from x8jax.agents.presets import PRESETS, check_preset
 
 
 def package_version() -> str:
@@ -39,8 +40,11 @@ def package_version() -> str:
         return "unknown (not installed)"
 
 
-def csv_list(text):
-    return [t for t in text.split(",") if t] if text else None
+def add_import(parser) -> None:
+    parser.add_argument("--import", action="append", default=[], dest="imports",
+                        metavar="MODULE", help="import a module or path/to/file.py first, so "
+                        "the controllers it registers can be named (repeatable; "
+                        "docs/interfaces.md)")
 
 
 def main(argv=None) -> int:
@@ -56,7 +60,9 @@ def main(argv=None) -> int:
                      help="seeds trained together per run (default: the preset's)")
     run.add_argument("--key-sets", type=int, default=None,
                      help="evaluation key sets per wind setting (default: the preset's)")
-    run.add_argument("--algos", default=None, help=f"comma list of {', '.join(controller_names())}")
+    run.add_argument("--algos", default=None,
+                     help=f"comma list of {', '.join(registry.names())} or one --import adds")
+    add_import(run)
     run.add_argument("--variants", default=None, help="comma list, e.g. base,caps,avp")
     run.add_argument("--dry-run", action="store_true",
                      help="list the runs with their estimated memory and stop")
@@ -95,6 +101,7 @@ def main(argv=None) -> int:
                                       "their estimated cost on this device")
     lst.add_argument("sweep", nargs="?", default=None)
     lst.add_argument("--preset", default=None, help="estimate one preset (default: all)")
+    add_import(lst)
     agents = sub.add_parser("paper-agents",
                             help="fly the paper's published PPO/SAC checkpoints and the PID on the "
                                  "paper's protocol")
@@ -117,6 +124,7 @@ def main(argv=None) -> int:
     fly.add_argument("--policy", required=True,
                      help="a saved policy directory (policy.json) or a paper .pt checkpoint")
     fly.add_argument("--scenario", default="nominal")
+    add_import(fly)
     fly.add_argument("--level", default="off")
     aim = fly.add_mutually_exclusive_group()
     aim.add_argument("--refs", default="easy", help="reference set: easy, medium or hard")
@@ -156,6 +164,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     try:
+        import_modules(getattr(args, "imports", None))
         if (args.command in ("run", "paper-agents", "fly", "score") and args.out is not None
                 and not getattr(args, "dry_run", False)):
             from experiments.runner import ensure_writable
@@ -189,8 +198,7 @@ def main(argv=None) -> int:
             list_sweeps([args.sweep] if args.sweep else sorted(SWEEPS),
                         [args.preset] if args.preset else list(PRESETS))
             return 0
-        if args.preset not in PRESETS:
-            raise ValueError(f"unknown preset {args.preset!r}; choose one of {sorted(PRESETS)}")
+        check_preset(args.preset)
         start_processes(args.coordinator, args.num_processes, args.process_id, args.devices,
                         args.block_size, args.cpu_devices)
         algos, variants = csv_list(args.algos), csv_list(args.variants)
@@ -257,78 +265,6 @@ def train_sweep(args, runs, overrides: dict, argv) -> int:
     return 0
 
 
-def parse_overrides(settings, runs, preset: str) -> dict:
-    """``--set`` items as ``{algorithm: {field: value}}`` for the trained algorithms of ``runs``.
-
-    ``KEY=VALUE`` sets the field of every algorithm that has it, ``ALGO.KEY=VALUE`` of ``ALGO``
-    only; VALUE is read as the field's type (a number, bool (True/true, False/false), tuple or
-    string). Every run's config is built with the result, so an unknown field or an
-    inconsistent value is an error before any work (naming the fields there are)."""
-    from experiments.controllers import get_controller
-    trained = {r.controller: get_controller(r.controller).algorithm for r in runs}
-    trained = {name: algorithm for name, algorithm in trained.items() if algorithm is not None}
-    overrides = {}
-    for item in settings:
-        key, sep, text = item.partition("=")
-        algo, _, field = key.rpartition(".")
-        if not sep or not field:
-            raise ValueError(f"--set {item!r}: expected KEY=VALUE or ALGO.KEY=VALUE")
-        if algo and algo not in trained:
-            raise ValueError(f"--set {item!r}: {algo!r} is not trained in this run; trained: "
-                             f"{sorted(trained)}")
-        fields = {name: config_fields(a.config(preset)) for name, a in trained.items()
-                  if not algo or name == algo}
-        targets = [name for name, known in fields.items() if field in known]
-        if not targets:
-            listed = "; ".join(f"{name}: {', '.join(sorted(known))}"
-                               for name, known in fields.items())
-            raise ValueError(f"--set {item!r}: unknown field {field!r}; the fields are "
-                             + (listed or "none (nothing in this run is trained)"))
-        for name in targets:
-            overrides.setdefault(name, {})[field] = typed_value(item, fields[name][field], text)
-    for name, changes in overrides.items():
-        for variant in sorted({r.variant for r in runs if r.controller == name}):
-            trained[name].config(preset, variant, **changes)
-    return overrides
-
-
-def config_fields(config) -> dict:
-    """Every settable field of a config and its current value (hyperparameters included)."""
-    fields = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
-    hyper = fields.pop("hyper", None)
-    if hyper is not None:
-        fields.update({f.name: getattr(hyper, f.name) for f in dataclasses.fields(hyper)})
-    return fields
-
-
-def typed_value(item: str, current, text: str):
-    """``text`` as a value of ``current``'s type (a string field takes the text as it is, or
-    a number, since some take either: TD-MPC2's ``discount`` is "heuristic" or a value; a field
-    without a value, None, takes any Python literal)."""
-    try:
-        value = ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        value = text
-    if isinstance(current, str):
-        number = isinstance(value, (int, float)) and not isinstance(value, bool)
-        return value if number else text
-    if hasattr(current, "dtype") and getattr(current, "ndim", 1) == 0:
-        current = current.item()  # a hyperparameter stored as a scalar array
-    expected = next((kind for kind in (bool, int, float, tuple) if isinstance(current, kind)),
-                    None)
-    if expected is bool and text.strip().lower() in ("true", "false"):
-        value = text.strip().lower() == "true"  # true/false as well as Python's True/False
-    if expected is float and type(value) is int:
-        value = float(value)
-    if expected is tuple and isinstance(value, list):
-        value = tuple(value)
-    if expected is not None and type(value) is not expected:
-        kind = {bool: "a bool (True or False)", int: "an int", float: "a float",
-                tuple: "a tuple"}[expected]
-        raise ValueError(f"--set {item!r}: the field takes {kind} (preset value {current!r})")
-    return value
-
-
 def start_processes(coordinator, num_processes, process_id, devices, block_size=None,
                     cpu_devices=None) -> None:
     """Split the CPU into ``cpu_devices`` devices (`sharding.use_cpu_cores`; default one per
@@ -356,15 +292,13 @@ def start_processes(coordinator, num_processes, process_id, devices, block_size=
 def list_sweeps(names, presets) -> None:
     """Each sweep's runs with the estimated wall time per preset on the current device."""
     import jax
-    from experiments.controllers import get_controller
     from experiments.costs import CPU, estimate, format_seconds
-    from experiments.presets import key_sets_for, seeds_for
     from x8jax import make_params
+    from x8jax.agents.presets import key_sets_for, seeds_for
     from x8jax.agents.sharding import describe
 
     for preset in presets:
-        if preset not in PRESETS:
-            raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+        check_preset(preset)
     platform = jax.devices()[0].platform
     print(f"estimates for this device ({platform}; measured on a {CPU} where it says cpu), "
           f"per preset: {', '.join(presets)}")
@@ -375,7 +309,7 @@ def list_sweeps(names, presets) -> None:
         totals = dict.fromkeys(presets, 0.0)
         lines = []
         for r in runs:
-            controller = get_controller(r.controller)
+            controller = registry.get(r.controller)
             cells = []
             for preset in presets:
                 n_seeds = seeds_for(preset, controller)

@@ -1,14 +1,13 @@
-"""Controllers the experiments know, and how each is obtained (designed: given; agents: trained).
+"""How the experiments obtain a controller of `x8jax.agents.registry` (designed: given;
+learned: trained).
 
-A `Controller` is a designed controller of `FIXED` (the paper's PID; beyond the paper, the
-gain-scheduled LQR and MPPI on the true simulator) or an algorithm of `x8jax.agents.registry`.
-``setup(variant, preset, train_params, n_seeds)`` fixes everything that determines the result
-(config, training EnvParams, seeds) as a `Setup`, whose `fingerprint` keys the stored records.
-`obtain` gives the policy and its parameter batch for a run directory: a designed controller's
-parameters (built from its config on the training EnvParams); an agent's saved policy, or else
-the agent trained there on every seed in one program (`train_agent`, the same path for every
-algorithm), saving its progress after each chunk so an interrupted run resumes, and its policy
-as soon as training ends.
+``make_setup(entry, variant, preset, train_params, n_seeds)`` fixes everything that determines the
+result (config, training EnvParams, seeds) as a `Setup`, whose `fingerprint` keys the stored
+records. `obtain` gives the policy and its parameter batch for a run directory: a designed
+controller's parameters (built from its config on the training EnvParams); an agent's saved
+policy, or else the agent trained there on every seed in one program (`train_agent`, the same
+path for every algorithm), saving its progress after each chunk so an interrupted run resumes,
+and its policy as soon as training ends.
 """
 
 from __future__ import annotations
@@ -23,11 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from x8jax import PID, PIDGains
-from x8jax.agents import registry
-from x8jax.control import lqr, oracle
 from x8jax.task.env import EnvParams
-from x8jax.task.policies import Policy
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,95 +60,21 @@ def jsonable(value):
     return value
 
 
-@dataclasses.dataclass(frozen=True)
-class Fixed:
-    """A controller designed rather than trained: its config, the `Policy` that flies it, and
-    its parameters from (config, EnvParams it is designed on)."""
-
-    config: Callable[[], Any]
-    policy: Callable[[Any], Policy]
-    params: Callable[[Any, EnvParams], Any]
-    description: str
-    in_paper: bool = False
+def make_setup(entry, variant: str, preset: str | None, train_params: EnvParams,
+               n_seeds: int, overrides: dict | None = None) -> Setup:
+    """The `Setup` of a registry entry's run; ``overrides``: config fields set over the
+    preset's and the variant's (``--set``). A designed controller has one "seed"."""
+    return Setup(entry.config(preset, variant, **(overrides or {})),
+                 entry.train_params(variant, train_params), entry.seeds(n_seeds))
 
 
-FIXED = {
-    "pid": Fixed(PIDGains, lambda config: PID, lambda config, env_params: config,
-                 "the paper's PID (Table 1)", in_paper=True),
-    "lqr": Fixed(lqr.LQRConfig, lambda config: lqr.LQR, lqr.schedule,
-                 "beyond the paper: gain-scheduled LQR with integral action (x8jax.control.lqr)"),
-    "mppi-oracle": Fixed(oracle.OracleConfig, oracle.oracle_policy, oracle.oracle_params,
-                         "beyond the paper: TD-MPC2's MPPI on the true simulator "
-                         "(x8jax.control.oracle)"),
-}
+def budget(entry, setup: Setup) -> int:
+    """Training env steps per model (0 for a designed controller)."""
+    return entry.make_trainer(setup.config, setup.train_params).total_env_steps if (
+        entry.trained) else 0
 
 
-@dataclasses.dataclass(frozen=True)
-class Controller:
-    """A designed controller of `FIXED` (``algorithm`` None) or a registered algorithm, as the
-    sweeps use them."""
-
-    name: str
-    algorithm: registry.Algorithm | None = None
-    fixed: Fixed | None = None
-
-    @property
-    def trained(self) -> bool:
-        return self.algorithm is not None
-
-    @property
-    def variants(self) -> tuple:
-        """Every variant it declares (the paper's and ours)."""
-        return ("base",) if self.algorithm is None else tuple(self.algorithm.variants)
-
-    @property
-    def table_variants(self) -> tuple:
-        return ("base",) if self.algorithm is None else self.algorithm.paper_table_variants
-
-    @property
-    def wind_variant(self) -> str:
-        return "base" if self.algorithm is None else self.algorithm.wind_variant
-
-    def setup(self, variant: str, preset: str, train_params: EnvParams, n_seeds: int,
-              overrides: dict | None = None) -> Setup:
-        """``overrides``: config fields set over the preset's and the variant's (``--set``)."""
-        if self.algorithm is None:  # designed: nothing to train, one "seed"
-            return Setup(self.fixed.config(), train_params, (0,))
-        return Setup(self.algorithm.config(preset, variant, **(overrides or {})),
-                     self.algorithm.train_params(variant, train_params),
-                     registry.model_seeds(n_seeds))
-
-    def policy(self, config):
-        return (self.fixed.policy(config) if self.algorithm is None
-                else self.algorithm.policy(config))
-
-    def trainer(self, setup: Setup):
-        return self.algorithm.make_trainer(setup.config, setup.train_params)
-
-    def budget(self, setup: Setup) -> int:
-        """Training env steps per model (0 for the PID)."""
-        return 0 if self.algorithm is None else self.trainer(setup).total_env_steps
-
-
-def controller_names() -> tuple:
-    return tuple(FIXED) + registry.names()
-
-
-def paper_controller_names() -> tuple:
-    """The controllers the paper flew: what the sweeps run unless ``--algos`` says otherwise."""
-    return tuple(name for name in FIXED if FIXED[name].in_paper) + tuple(
-        name for name in registry.names() if registry.get(name).in_paper)
-
-
-def get_controller(name: str) -> Controller:
-    if name in FIXED:
-        return Controller(name, fixed=FIXED[name])
-    if name not in registry.names():
-        raise ValueError(f"unknown algorithm {name!r}; choose from {sorted(controller_names())}")
-    return Controller(name, registry.get(name))
-
-
-def obtain(controller: Controller, setup: Setup, variant: str, run_dir: str, progress,
+def obtain(controller, setup: Setup, variant: str, run_dir: str, progress,
            log_metrics=None):
     """``(policy, params_batch, extras)`` for a run: a designed controller's parameters; an
     agent's saved policy from ``run_dir`` if it was trained before, else trained now (resuming
@@ -161,7 +82,7 @@ def obtain(controller: Controller, setup: Setup, variant: str, run_dir: str, pro
     In a `jax.distributed` group every process trains its block and only process 0 writes."""
     policy = controller.policy(setup.config)
     if not controller.trained:
-        params = controller.fixed.params(setup.config, setup.train_params)
+        params = controller.params(setup.config, setup.train_params)
         return policy, jax.tree.map(lambda x: jnp.asarray(x)[None], params), {}
     from x8jax.agents import checkpoint, sharding
     policy_dir = os.path.join(run_dir, "policy")
@@ -197,7 +118,7 @@ def progress_file_name() -> str:
             else f"training-process{jax.process_index()}-of-{processes}.npz")
 
 
-def train_agent(controller: Controller, setup: Setup, variant: str, run_dir: str, progress,
+def train_agent(controller, setup: Setup, variant: str, run_dir: str, progress,
                 log_metrics=None):
     """Every seed of ``setup`` trained in one program, saving progress after each chunk;
     ``log_metrics`` (`experiments.metric_logs.MetricLog.for_run`) gets the progress lines'
@@ -210,7 +131,7 @@ def train_agent(controller: Controller, setup: Setup, variant: str, run_dir: str
     and every process receives all of them at the end."""
     from x8jax.agents import sharding
     from x8jax.agents.host_loop import run_training
-    trainer = controller.trainer(setup)
+    trainer = controller.make_trainer(setup.config, setup.train_params)
     n, processes = len(setup.seeds), sharding.process_count()
     label = f"  {controller.name}/{variant}"
     if processes > 1:
@@ -240,9 +161,8 @@ def train_agent(controller: Controller, setup: Setup, variant: str, run_dir: str
                                                else float(np.mean(untrained))),
               "final_train_return": (float(np.nanmean(returns))
                                      if np.isfinite(returns).any() else None)}
-    if controller.algorithm.evaluation_extras is not None:
-        extras.update(controller.algorithm.evaluation_extras(setup.config,
-                                                             result["policy_params"]))
+    if controller.evaluation_extras is not None:
+        extras.update(controller.evaluation_extras(setup.config, result["policy_params"]))
     steps = np.array([trainer.env_steps_after(i) for i in range(1, trainer.num_iterations + 1)])
     curves = {"steps": steps, "episode_return": np.asarray(metrics["episode_return"])}
     if "eval_rmse" in metrics:

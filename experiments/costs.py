@@ -65,7 +65,8 @@ def estimate(platform: str, controller, variant: str, preset: str, train_params,
     cost = MEASURED.get((platform, controller.name, preset if controller.trained else "any"))
     if cost is None:
         return None, f"not measured on {platform}"
-    steps = controller.budget(controller.setup(variant, preset, train_params, n_seeds))
+    from experiments.controllers import budget, make_setup
+    steps = budget(controller, make_setup(controller, variant, preset, train_params, n_seeds))
     train_s = 0.0 if cost.rate is None else steps * n_seeds / cost.rate
     seconds = cost.compile_s + train_s + n_evals * cost.eval_s
     return seconds, f"~{format_seconds(seconds)}"

@@ -27,13 +27,14 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from experiments.controllers import get_controller, obtain
+from experiments.controllers import make_setup, obtain
 from experiments.paper_values import WIND_VARIANT, paper_value
 from experiments.runner import (combine_key_sets, load_records, log, save_records,
                                 save_trajectories, write_figures, write_json_atomic)
 from experiments.sweeps import NO_WIND_EVALS, WIND_EVALS, Run
 from experiments.tables import CSV_KEYS, fmt, no_wind_tables, wind_table, write_report
 from x8jax import LEVELS, REFERENCE_SETS, evaluate_policy, make_params
+from x8jax.agents import registry
 from x8jax.interop.paper_checkpoints import (ALGORITHMS, LAYOUT, SOURCE, available,
                                             load_paper_agents)
 from validation.paper_replay import replay
@@ -136,8 +137,8 @@ def evaluate(policy, params, e, key_set, replays: dict) -> dict:
 def agents(run: Run, models_dir: Path) -> tuple:
     """``(policy, params batch, fields every record of the run carries)``."""
     if run.controller == "pid":
-        pid = get_controller("pid")  # nothing trained, so no run directory
-        policy, params, _ = obtain(pid, pid.setup("base", None, make_params("nominal"), 1),
+        pid = registry.get("pid")  # nothing trained, so no run directory
+        policy, params, _ = obtain(pid, make_setup(pid, "base", None, make_params("nominal"), 1),
                                    "base", "", log)
         return policy, params, {"source": "x8jax", "paper_variant": "base"}
     policy, params, seeds = load_paper_agents(models_dir, run.controller, run.variant)

@@ -55,21 +55,22 @@ def folder_lock(out_dir: str, command: str):
 def run_footprints(runs, preset: str, seeds, overrides: dict) -> dict:
     """``{run: (models, Footprint)}`` for every trained run, from its config alone (traced, not
     compiled; runs whose state has the same shapes share one trace)."""
-    from experiments.controllers import get_controller
-    from experiments.presets import seeds_for
+    from experiments.controllers import make_setup
     from x8jax import make_params
+    from x8jax.agents import registry
     from x8jax.agents.footprint import model_footprint
+    from x8jax.agents.presets import seeds_for
     traced, out = {}, {}
     for r in runs:
-        controller = get_controller(r.controller)
+        controller = registry.get(r.controller)
         if not controller.trained:
             continue
-        setup = controller.setup(r.variant, preset, make_params(r.train_scenario), 1,
-                                 overrides.get(r.controller, {}))
+        setup = make_setup(controller, r.variant, preset, make_params(r.train_scenario), 1,
+                           overrides.get(r.controller, {}))
         shapes = (r.controller, r.train_scenario, shape_config(setup.config))
         if shapes not in traced:
-            traced[shapes] = model_footprint(r.controller, controller.trainer(setup),
-                                             setup.config)
+            trainer = controller.make_trainer(setup.config, setup.train_params)
+            traced[shapes] = model_footprint(r.controller, trainer, setup.config)
         out[r] = (seeds_for(preset, controller, seeds), traced[shapes])
     return out
 

@@ -18,16 +18,16 @@ one program, then evaluated on a list of (scenario, level, refs) settings.
   wind and the PID; all flown without wind, under gusts and turbulence at every level and on
   perturbed airframes (``airframes``: light, moderate, severe).
 
-The controllers are the paper's (the PID and every algorithm of `x8jax.agents.registry` the
-paper trained), each with the variants it declares; those beyond the paper (LQR, oracle MPPI,
-APG) run where ``--algos`` names them.
+The controllers are the entries of `x8jax.agents.registry` the paper flew (the PID and the
+algorithms it trained), each with the variants it declares; those beyond the paper (LQR, oracle
+MPPI, APG, and any registered from outside) run where ``--algos`` names them.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
-from experiments.controllers import controller_names, get_controller, paper_controller_names
+from x8jax.agents import registry
 
 WIND_LEVELS = ("off", "light", "moderate", "severe")
 
@@ -58,7 +58,7 @@ MEMORY_PREFIXES = ("", "hist-", "gru-")  # the MLP, observation history, GRU
 
 
 def controllers(names):
-    return [get_controller(name) for name in names]
+    return [registry.get(name) for name in names]
 
 
 def pid_runs(names, variants):
@@ -78,7 +78,7 @@ def nominal_runs(names, variants):
 def smoothing_runs(names, variants):
     del variants
     return [Run(c.name, v, "nominal", NO_WIND_EVALS) for c in controllers(names)
-            for v in c.table_variants]
+            for v in c.paper_table_variants]
 
 
 def wind_runs(scenario):
@@ -97,7 +97,7 @@ def robustness_runs(names, variants):
         if not c.trained:
             continue
         forms = [f"{prefix}{c.wind_variant}" for prefix in MEMORY_PREFIXES
-                 if f"{prefix}{c.wind_variant}" in c.algorithm.variants]
+                 if f"{prefix}{c.wind_variant}" in c.variants]
         forms = [v for v in forms if variants is None or v in variants]
         if c.wind_variant in forms:  # the MLP without wind: what the mixes are compared with
             runs.append(Run(c.name, c.wind_variant, "nominal", ROBUSTNESS_EVALS))
@@ -130,10 +130,9 @@ def expand(sweep: str, algos=None, variants=None) -> list:
     ``variants`` where given."""
     if sweep not in SWEEPS:
         raise ValueError(f"unknown sweep {sweep!r}; choose one of {sorted(SWEEPS)}")
-    names = tuple(algos) if algos else DEFAULT_ALGOS.get(sweep, paper_controller_names())
+    names = tuple(algos) if algos else DEFAULT_ALGOS.get(sweep, registry.paper_names())
     controllers(names)  # unknown names are errors that list what exists
-    known_variants = sorted({"base"} | {v for c in controllers(controller_names()) if c.trained
-                                        for v in c.algorithm.variants})
+    known_variants = sorted({v for c in controllers(registry.names()) for v in c.variants})
     for v in variants or ():
         if v not in known_variants:
             raise ValueError(f"unknown variant {v!r}; choose from {known_variants}")

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from experiments.__main__ import main, parse_overrides
+from experiments.__main__ import main
+from experiments.cli_args import parse_overrides
 from experiments.sweeps import expand
 from experiments.tables import across_seeds_section, bootstrap_interval, write_report
 

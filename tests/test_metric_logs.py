@@ -12,7 +12,7 @@ pytest.importorskip("tensorboardX")
 
 from experiments.__main__ import main  # noqa: E402
 from experiments.metric_logs import MetricLog  # noqa: E402
-from test_registry import constant  # noqa: E402,F401  (the registry's test algorithm)
+from test_registry import toy  # noqa: E402,F401  (the registry's toy algorithm)
 from x8jax import make_params  # noqa: E402
 from x8jax.agents.host_loop import run_training  # noqa: E402
 
@@ -34,16 +34,16 @@ def scalars(run_dir) -> dict:
     return found
 
 
-def test_the_host_loop_logs_each_seeds_progress_metrics(constant, tmp_path):  # noqa: F811
-    trainer = constant.make_trainer(constant.config("tiny"), make_params("nominal"))
+def test_the_host_loop_logs_each_seeds_progress_metrics(toy, tmp_path):  # noqa: F811
+    trainer = toy.make_trainer(toy.config("tiny"), make_params("nominal"))
     keys = jnp.stack([jax.random.PRNGKey(1), jax.random.PRNGKey(2)])
     log = MetricLog("tensorboard", str(tmp_path))
     result, _ = run_training(trainer, keys, progress=None, print_every_s=0.0, chunk=1,
-                             log_metrics=log.for_run("constant-base-nominal", (1, 2)))
+                             log_metrics=log.for_run("toy-base-nominal", (1, 2)))
     log.close()
     returns = np.asarray(result["metrics"]["episode_return"])  # (seeds, iterations)
     for i, seed in enumerate((1, 2)):
-        found = scalars(tmp_path / "constant-base-nominal" / f"seed_{seed}")
+        found = scalars(tmp_path / "toy-base-nominal" / f"seed_{seed}")
         assert [step for step, _ in found["episode_return"]] == [50, 100, 150, 200]
         np.testing.assert_allclose([v for _, v in found["episode_return"]], returns[i],
                                    rtol=1e-6)
@@ -58,12 +58,12 @@ def test_an_unknown_log_kind_is_refused_before_any_work(capsys):
 
 
 @pytest.mark.slow  # a whole sweep with its evaluations
-def test_the_sweep_cli_logs_its_trainings(constant, tmp_path):  # noqa: F811
+def test_the_sweep_cli_logs_its_trainings(toy, tmp_path):  # noqa: F811
     logs = tmp_path / "tb"
-    assert main(["run", "nominal", "--algos", "constant", "--preset", "tiny", "--seeds", "2",
+    assert main(["run", "nominal", "--algos", "toy", "--preset", "tiny", "--seeds", "2",
                  "--out", str(tmp_path / "out"), "--log", "tensorboard", str(logs)]) == 0
-    runs = sorted(p.name for p in (logs / "constant-base-nominal").iterdir())
+    runs = sorted(p.name for p in (logs / "toy-base-nominal").iterdir())
     assert runs == ["seed_1", "seed_2164"]  # the sweeps' seeds
     for run in runs:
-        found = scalars(logs / "constant-base-nominal" / run)
+        found = scalars(logs / "toy-base-nominal" / run)
         assert found["episode_return"][-1][0] == 200 and "mean_error" in found

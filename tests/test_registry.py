@@ -1,121 +1,74 @@
-"""The agent contract: an algorithm defined in this file alone, registered, runs through the
-sweep CLI, is saved and loaded as a policy, resumes an interrupted training with the same bits
-and trains alike from the host loop and as one program; the built-in algorithms are found and
-described by the registry."""
+"""The agent contract: an algorithm defined in one file outside the package
+(examples/toy_agent.py) is found by ``--import`` and by an entry point, runs through the sweep
+CLI, is saved and loaded as a policy, resumes an interrupted training with the same bits and
+trains alike from the host loop and as one program; `register` checks what a sweep needs; the
+built-in controllers, learned and designed, are found and described by the registry."""
 
+import csv
 import dataclasses
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from flax import struct
 
 from experiments.__main__ import main
-from x8jax import AttitudeEnv, make_params
+from x8jax import make_params
 from x8jax.agents import checkpoint, registry
-from x8jax.agents.config import PresetConfig
 from x8jax.agents.host_loop import run_training
-from x8jax.agents.trainer import Trainer, train_from
-from x8jax.task.policies import Policy, no_state
+from x8jax.agents.trainer import train_from
 
-ENV = AttitudeEnv()
-
-
-@struct.dataclass
-class ConstantHyper:
-    step_size: float = 0.5  # how far each iteration moves the action against the mean error
-
-
-@dataclasses.dataclass(frozen=True)
-class ConstantConfig(PresetConfig):
-    """Fit one constant action: after each rollout, move it against the mean attitude error."""
-
-    num_iterations: int = 4
-    steps_per_iteration: int = 50
-    hyper: ConstantHyper = ConstantHyper()
-
-    PRESETS = {"tiny": {}, "quick": {"num_iterations": 8}, "paper": {"num_iterations": 16}}
-
-
-def constant_act(params, policy_state, obs, key):
-    del obs, key
-    return jnp.clip(params["action"], -1.0, 1.0), policy_state
-
-
-CONSTANT_POLICY = Policy(init=no_state, act=constant_act)
-
-
-def make_constant_trainer(config: ConstantConfig, env_params) -> Trainer:
-    def init(key, hyper):
-        k_env, key = jax.random.split(key)
-        obs, env_state = ENV.reset(k_env, env_params)
-        state = {"action": jnp.zeros(2), "obs": obs, "env_state": env_state, "key": key,
-                 "step_size": jnp.asarray(hyper.step_size)}
-        return state, {}
-
-    def update(state, index):
-        del index
-
-        def one(carry, key):
-            obs, env_state = carry
-            obs, env_state, reward, _, _, _ = ENV.step(key, env_state, state["action"],
-                                                       env_params)
-            return (obs, env_state), (reward, obs[6:8])
-
-        key, k_steps = jax.random.split(state["key"])
-        (obs, env_state), (rewards, errors) = jax.lax.scan(
-            one, (state["obs"], state["env_state"]),
-            jax.random.split(k_steps, config.steps_per_iteration))
-        # Roll right and pitch up when the errors say so (the PID's signs: aileron +, elevator -).
-        push = state["step_size"] * jnp.mean(errors, axis=0) * jnp.array([1.0, -1.0])
-        state = {**state, "action": jnp.clip(state["action"] + push, -1.0, 1.0), "obs": obs,
-                 "env_state": env_state, "key": key}
-        return state, {"episode_return": rewards.sum(), "mean_error": jnp.abs(errors).mean()}
-
-    return Trainer(init=init, update=update, policy_params=lambda s: {"action": s["action"]},
-                   policy=CONSTANT_POLICY, num_iterations=config.num_iterations,
-                   env_steps_per_iteration=config.steps_per_iteration, env_steps_init=0,
-                   default_hyper=config.hyper)
-
-
-CONSTANT = registry.Algorithm(
-    name="constant", config_type=ConstantConfig, make_trainer=make_constant_trainer,
-    policy=lambda config: CONSTANT_POLICY,
-    variants={"base": registry.BASE, "avp": registry.avp((0.25, 0.25, 0.5))},
-    description="a constant action fitted to the errors (a test of the agent contract)")
+ROOT = Path(__file__).resolve().parents[1]
+TOY_FILE = str(ROOT / "examples" / "toy_agent.py")
+toy_agent = registry.import_plugin(TOY_FILE)  # the module --import runs, as `toy_agent`
+registry.REGISTRY.pop(toy_agent.TOY.name)  # registered on import; the fixture registers it
 
 
 @pytest.fixture
-def constant():
-    """The test algorithm, registered for one test only."""
-    registry.register(CONSTANT)
-    yield CONSTANT
-    registry.REGISTRY.pop(CONSTANT.name)
+def toy():
+    """The toy algorithm, registered for one test only."""
+    registry.register(toy_agent.TOY)
+    yield toy_agent.TOY
+    registry.REGISTRY.pop(toy_agent.TOY.name)
 
 
-def test_a_new_algorithm_runs_through_the_sweep_cli(constant, tmp_path, capsys):
+def test_an_algorithm_from_a_file_runs_through_the_sweep_cli(toy, tmp_path, capsys):
+    """``--import examples/toy_agent.py`` in a fresh process (nothing registered beforehand)
+    makes ``--algos toy`` a sweep of its base and AVP variants; its rows are in summary.csv,
+    its policy loads here, and the same sweep here skips what that process recorded."""
     out = tmp_path / "sweep"
-    args = ["run", "nominal", "--algos", "constant", "--preset", "tiny", "--out", str(out)]
-    assert main(args) == 0
+    args = ["run", "nominal", "--algos", "toy", "--variants", "base,avp", "--preset", "tiny",
+            "--import", TOY_FILE, "--out", str(out)]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])}
+    proc = subprocess.run([sys.executable, "-m", "experiments", *args], cwd=tmp_path, env=env,
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with open(out / "summary.csv") as f:
+        rows = [row for row in csv.DictReader(f) if row["controller"] == "toy"]
+    assert sorted((row["variant"], row["refs"]) for row in rows) == [
+        (v, refs) for v in ("avp", "base") for refs in ("easy", "hard", "medium")]
+    assert all(np.isfinite(float(row["rmse"])) for row in rows)
     records = json.loads((out / "summary.json").read_text())
-    assert {(r["controller"], r["variant"], r["refs"]) for r in records} == {
-        ("constant", "base", refs) for refs in ("easy", "medium", "hard")}
-    assert all(np.isfinite(r["rmse"]) and r["train_env_steps"] == 4 * 50 for r in records)
-    saved = checkpoint.load_policy(records[0]["policy_path"])
-    assert saved.policy is CONSTANT_POLICY and saved.config == ConstantConfig.preset("tiny")
+    assert all(r["controller"] == "toy" and r["train_env_steps"] == 4 * 50 for r in records)
+    clips = {r["variant"]: r["train_reward_clips"] for r in records}
+    assert clips["avp"] == [0.25, 0.25, 0.5] and clips["base"] != clips["avp"]
+    base = next(r for r in records if r["variant"] == "base")
+    saved = checkpoint.load_policy(base["policy_path"])
+    assert saved.policy is toy_agent.TOY_POLICY
+    assert saved.config == toy_agent.ToyConfig.preset("tiny")
     assert saved.params["action"].shape == (1, 2)  # one seed
-    assert main(args) == 0  # a rerun skips everything
-    assert "all 3 done, skipped" in capsys.readouterr().out
-    assert main(["run", "nominal", "--algos", "constant", "--variants", "avp", "--preset",
-                 "tiny", "--out", str(out)]) == 0
-    avp = [r for r in json.loads((out / "summary.json").read_text()) if r["variant"] == "avp"]
-    assert len(avp) == 3 and avp[0]["train_reward_clips"] == [0.25, 0.25, 0.5]
+    assert main(args) == 0  # a rerun skips everything (the file is not run again)
+    assert capsys.readouterr().out.count("all 3 done, skipped") == 2
 
 
-def test_a_new_algorithm_resumes_with_the_same_bits(constant, tmp_path):
-    trainer = constant.make_trainer(constant.config("tiny"), make_params("nominal"))
+def test_a_new_algorithm_resumes_with_the_same_bits(toy, tmp_path):
+    trainer = toy.make_trainer(toy.config("tiny"), make_params("nominal"))
     keys = jnp.stack([jax.random.PRNGKey(1), jax.random.PRNGKey(2)])
     reference, _ = run_training(trainer, keys, progress=None, chunk=1)
     path = str(tmp_path / "training.npz")
@@ -134,12 +87,12 @@ def test_a_new_algorithm_resumes_with_the_same_bits(constant, tmp_path):
 
 
 @pytest.mark.slow  # trains a second time in one program
-def test_the_host_loop_trains_what_the_single_program_trains(constant):
+def test_the_host_loop_trains_what_the_single_program_trains(toy):
     """`run_training` (vmapped init, chunked loop) against ``jit(vmap(train_from(trainer)))``,
     the one program a notebook compiles, for two models and for one alone: equal up to the
     float rounding of separate compilations. (Each algorithm's own tests check that a model's
     bits do not depend on what is trained beside it in one program.)"""
-    trainer = constant.make_trainer(constant.config("tiny"), make_params("nominal"))
+    trainer = toy.make_trainer(toy.config("tiny"), make_params("nominal"))
     keys = jnp.stack([jax.random.PRNGKey(1), jax.random.PRNGKey(2)])
     single = jax.device_get(jax.jit(jax.vmap(train_from(trainer)))(keys))
     hosted, timing = run_training(trainer, keys, progress=None, chunk=3)
@@ -153,8 +106,12 @@ def test_the_host_loop_trains_what_the_single_program_trains(constant):
     assert not np.allclose(actions, 0.0) and not np.allclose(actions[0], actions[1])
 
 
-def test_registry_describes_the_built_in_algorithms():
-    assert registry.names()[:3] == ("ppo", "sac", "tdmpc2")
+def test_registry_describes_the_built_in_controllers():
+    assert registry.names()[:7] == ("pid", "lqr", "mppi-oracle", "ppo", "sac", "tdmpc2", "apg")
+    assert registry.paper_names() == ("pid", "ppo", "sac", "tdmpc2")
+    pid = registry.get("pid")
+    assert not pid.trained and tuple(pid.variants) == ("base",) and pid.seeds(5) == (0,)
+    assert registry.get("lqr").wind_variant == "base" and registry.get("ppo").trained
     ppo = registry.get("ppo")
     assert ppo.config("paper", "caps").hyper.caps_lambda == registry.CAPS_WEIGHT
     assert ppo.config("paper").hyper.caps_lambda == 0.0
@@ -173,4 +130,35 @@ def test_registry_errors_name_what_exists():
     with pytest.raises(ValueError, match="caps"):
         registry.get("ppo").config("paper", "smooth")
     with pytest.raises(ValueError, match="wind_variant"):
-        registry.register(dataclasses.replace(CONSTANT, name="broken", wind_variant="caps"))
+        registry.register(dataclasses.replace(toy_agent.TOY, name="broken", wind_variant="caps"))
+
+
+def test_register_checks_the_presets_a_sweep_needs():
+    class NoTiny(toy_agent.ToyConfig):
+        PRESETS = {"quick": {}}
+
+    with pytest.raises(ValueError, match=r"broken: its config NoTiny has no preset 'tiny'.*"
+                                         r"every algorithm needs the presets \['tiny'\]"):
+        registry.register(dataclasses.replace(toy_agent.TOY, name="broken", config_type=NoTiny))
+    smooth = registry.caps("caps_lambda")  # a setting the toy's config does not have
+    with pytest.raises(ValueError, match="variant 'caps' on preset 'tiny'.*caps_lambda"):
+        registry.register(dataclasses.replace(toy_agent.TOY, name="broken",
+                                              variants={"base": registry.BASE, "caps": smooth}))
+    with pytest.raises(ValueError, match="lacks preset, replace, to_dict, from_dict"):
+        registry.register(dataclasses.replace(toy_agent.TOY, name="broken", config_type=dict))
+    assert "broken" not in registry.REGISTRY
+
+
+def test_an_installed_package_registers_through_its_entry_point(tmp_path, monkeypatch):
+    """A distribution on the path naming ``toy_agent:TOY`` in the ``x8jax.agents`` group: the
+    registry finds it when asked for a name it does not know."""
+    info = tmp_path / "toy_agent-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: toy-agent\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[x8jax.agents]\ntoy = toy_agent:TOY\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(registry, "_discovered", False)
+    try:
+        assert registry.get("toy") is toy_agent.TOY and "toy" in registry.names()
+    finally:
+        registry.REGISTRY.pop("toy", None)

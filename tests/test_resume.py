@@ -10,9 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments.controllers import get_controller
+from experiments.controllers import make_setup
 from x8jax import make_params
-from x8jax.agents import ppo, tdmpc2
+from x8jax.agents import ppo, registry, tdmpc2
 from x8jax.agents.host_loop import run_training
 from x8jax.agents.resume import load_progress, save_progress
 
@@ -34,10 +34,10 @@ def stop_after(calls: int):
     return progress
 
 
-@pytest.mark.slow  # PPO trained twice; the fast tier resumes the registry's constant algorithm and TD-MPC2
+@pytest.mark.slow  # PPO trained twice; the fast tier resumes the toy algorithm and TD-MPC2
 def test_training_resumes_from_its_last_chunk_with_the_same_bits(tmp_path):
     """PPO in blocks of one model (`sharding.BlockPlacement`); over the default mesh:
-    tests/test_registry.py (the constant algorithm, cheap to compile) and TD-MPC2's
+    tests/test_registry.py (examples/toy_agent.py, cheap to compile) and TD-MPC2's
     mid-burst resume in tests/test_tdmpc2.py."""
     trainer = ppo.make_trainer(ppo.PPOConfig.preset("tiny"), make_params("nominal", max_steps=300))
     reference, _ = run_training(trainer, KEYS, progress=None, chunk=2, block_size=1)
@@ -125,11 +125,11 @@ def test_records_and_progress_are_fsynced_before_the_rename(tmp_path, monkeypatc
 
 
 def test_fingerprint_follows_config_seeds_and_training_scenario():
-    ppo_controller = get_controller("ppo")
+    ppo_controller = registry.get("ppo")
     nominal = make_params("nominal")
 
     def fingerprint(variant="base", preset="tiny", params=nominal, seeds=2):
-        return ppo_controller.setup(variant, preset, params, seeds).fingerprint()
+        return make_setup(ppo_controller, variant, preset, params, seeds).fingerprint()
 
     assert fingerprint() == fingerprint()
     others = [fingerprint(variant="caps"), fingerprint(variant="avp"), fingerprint(preset="quick"),

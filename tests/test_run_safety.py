@@ -236,6 +236,8 @@ def test_out_of_range_settings_are_refused_naming_field_value_and_range(capsys, 
 def test_every_numeric_field_of_every_preset_has_a_range_and_is_in_it():
     for name in registry.names():
         algorithm = registry.get(name)
+        if not algorithm.trained:  # a designed controller's config has no presets
+            continue
         for preset in algorithm.config_type.PRESETS:
             config = algorithm.config(preset)  # checked on the way
             unruled = [f for f in ranges.numeric_fields(config) if ranges.rule_for(name, f)

@@ -64,13 +64,13 @@ TWO_PROCESSES = textwrap.dedent("""
     import jax, numpy as np
     process, port, out = int(sys.argv[1]), sys.argv[2], sys.argv[3]
     jax.distributed.initialize(f"127.0.0.1:{port}", num_processes=2, process_id=process)
-    from experiments.controllers import get_controller, train_agent
+    from experiments.controllers import make_setup, train_agent
     from x8jax import make_params
-    from x8jax.agents import sharding
+    from x8jax.agents import registry, sharding
 
     sharding.set_default_block_size(1)
-    ppo = get_controller("ppo")
-    setup = ppo.setup("base", "tiny", make_params("nominal"), 4)
+    ppo = registry.get("ppo")
+    setup = make_setup(ppo, "base", "tiny", make_params("nominal"), 4)
     params, extras, curves = train_agent(ppo, setup, "base", f"{out}/run", print)
     if sharding.is_writer():
         named = {"['policy_params']" + jax.tree_util.keystr(path): np.asarray(x)

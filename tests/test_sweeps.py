@@ -1,11 +1,11 @@
 import pytest
 
-from experiments.controllers import controller_names, paper_controller_names
 from experiments.sweeps import SWEEPS, expand, paper_runs
+from x8jax.agents import registry
 
 
 def test_paper_sweep_trains_each_distinct_run_once_with_all_its_evaluations():
-    runs = paper_runs(paper_controller_names(), None)
+    runs = paper_runs(registry.paper_names(), None)
     keys = [(r.controller, r.variant, r.train_scenario) for r in runs]
     assert len(keys) == len(set(keys))
     pid = next(r for r in runs if r.controller == "pid")
@@ -17,7 +17,7 @@ def test_paper_sweep_trains_each_distinct_run_once_with_all_its_evaluations():
 
 
 def test_nominal_variants_and_algos_filter():
-    runs = SWEEPS["nominal"](paper_controller_names(), ("base", "caps", "avp"))
+    runs = SWEEPS["nominal"](registry.paper_names(), ("base", "caps", "avp"))
     assert {(r.controller, r.variant) for r in runs} >= {("ppo", "caps"), ("sac", "avp"),
                                                          ("tdmpc2", "avp"), ("pid", "base")}
     only_pid = expand("nominal", algos=["pid"], variants=["base", "caps"])
@@ -27,9 +27,9 @@ def test_nominal_variants_and_algos_filter():
 def test_paper_sweep_flies_the_paper_controllers_and_the_rest_where_named():
     """The paper's PID, PPO, SAC and TD-MPC2 by default; what is beyond the paper (LQR, oracle
     MPPI, APG) runs only where ``--algos`` names it, in every sweep but ``pid``."""
-    assert set(paper_controller_names()) == {"pid", "ppo", "sac", "tdmpc2"}
-    assert {r.controller for r in expand("paper")} == set(paper_controller_names())
-    beyond = sorted(set(controller_names()) - set(paper_controller_names()))
+    assert set(registry.paper_names()) == {"pid", "ppo", "sac", "tdmpc2"}
+    assert {r.controller for r in expand("paper")} == set(registry.paper_names())
+    beyond = sorted(set(registry.names()) - set(registry.paper_names()))
     assert beyond == ["apg", "lqr", "mppi-oracle"]
     assert {r.controller for r in expand("nominal", algos=["pid"] + beyond)} == {"pid", *beyond}
     gusts = expand("gusts", algos=["lqr", "apg"])

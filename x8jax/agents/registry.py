@@ -1,10 +1,23 @@
-"""The agent registry: everything the rest of the project needs to know about an algorithm.
+"""The registry: every controller a sweep can run, found one way, by its name.
 
-An `Algorithm` names its config type (with its presets), its variants (how each changes the
-config and the training environment), its trainer factory and the `Policy` its trained
-parameters fly. Each algorithm's own module registers it (`register`, at the module's end), so
-adding an algorithm means writing one file; the built-in modules are imported on first use.
-`x8jax.agents.checkpoint`, `experiments/` and the benchmarks read algorithms only from here.
+Two kinds of entry share one lookup (`get`, `names`) and what the sweeps read of them (name,
+``trained``, variants, ``config``, ``train_params``, ``policy``, ``seeds``):
+
+* `Algorithm`, a learned one: its config type (with its presets), its variants (how each
+  changes the config and the training environment), its trainer factory and the `Policy` its
+  trained parameters fly (PPO, SAC, TD-MPC2, APG);
+* `Designed`, a controller designed rather than trained: its config, its `Policy` and its
+  parameters from (config, EnvParams it is designed on) (the paper's PID, registered here;
+  beyond the paper, `x8jax.control.lqr` and `x8jax.control.oracle` register theirs).
+
+Each entry's own module registers it (`register`, at the module's end), so adding a controller
+means writing one file. How they are found: the built-in modules (`BUILTIN_MODULES`, by name,
+imported on first use), then any installed package's entry points in the group
+``x8jax.agents`` (`ENTRY_POINT_GROUP`: a module that registers on import, or an entry itself),
+then whatever was imported (`import_plugin`, ``python -m experiments run --import MODULE``).
+`register` checks that an algorithm has what a sweep needs (`presets.REQUIRED`). The presets
+themselves and the paper's seeds are `x8jax.agents.presets`. `x8jax.agents.checkpoint`,
+`experiments/` and the benchmarks read controllers only from here.
 
 The config type provides ``preset(name, **overrides)``, ``replace(**changes)``, ``to_dict()``
 and ``from_dict(d)`` (as `x8jax.agents.config.PresetConfig` does); the trainer factory
@@ -15,19 +28,27 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import importlib.metadata
+import importlib.util
+import sys
+from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import jax.numpy as jnp
 
+from x8jax.agents import presets
+from x8jax.agents.presets import CAPS_WEIGHT, PAPER_SEEDS, model_seeds  # noqa: F401
 from x8jax.task.env import EnvParams
-from x8jax.task.policies import Policy
+from x8jax.task.policies import PID, PIDGains, Policy
 
-# The paper's seeds name the first five models' PRNG keys (another framework's random streams
-# cannot be matched); further models get 10000 + i.
-PAPER_SEEDS = (1, 2164, 2989, 4508, 6930)
-BUILTIN_MODULES = {"ppo": "x8jax.agents.ppo", "sac": "x8jax.agents.sac",
-                   "tdmpc2": "x8jax.agents.tdmpc2"}
-CAPS_WEIGHT = 0.05  # the paper's CAPS temporal weight lambda_T, for every algorithm
+# Every built-in controller and the module that registers it, in the order they are listed.
+# Names, not imports: a module is imported when its controller is first asked for (the
+# control layer's modules import this one, never the reverse).
+BUILTIN_MODULES = {"pid": __name__, "lqr": "x8jax.control.lqr",
+                   "mppi-oracle": "x8jax.control.oracle", "ppo": "x8jax.agents.ppo",
+                   "sac": "x8jax.agents.sac", "tdmpc2": "x8jax.agents.tdmpc2",
+                   "apg": "x8jax.agents.apg"}
+ENTRY_POINT_GROUP = "x8jax.agents"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,6 +100,9 @@ def memory_variants(variants: Mapping[str, Variant], memories: Mapping[str, str]
 
 @dataclasses.dataclass(frozen=True)
 class Algorithm:
+    """A learned controller: its config type and presets, trainer factory, evaluation policy
+    and variants. ``trained`` (and `Designed`'s) is a class constant, not a field."""
+
     name: str
     config_type: type
     make_trainer: Callable  # (config, env_params) -> trainer.Trainer
@@ -92,6 +116,11 @@ class Algorithm:
     evaluation_extras: Callable | None = None
     description: str = ""
     in_paper: bool = True  # False: beyond the paper, swept only where asked for by name
+    trained = True
+
+    def seeds(self, n: int) -> tuple:
+        """The seed integers of ``n`` models trained together."""
+        return model_seeds(n)
 
     def variant(self, name: str) -> Variant:
         if name not in self.variants:
@@ -113,35 +142,159 @@ class Algorithm:
         return tuple(self.variants) if self.table_variants is None else self.table_variants
 
 
-REGISTRY: dict[str, Algorithm] = {}
+@dataclasses.dataclass(frozen=True)
+class Designed:
+    """A controller designed rather than trained: its config (``config_type()``, the same for
+    every preset), the `Policy` that flies it and its parameters from (config, EnvParams it is
+    designed on). One variant, base; one "seed"."""
+
+    name: str
+    config_type: Callable[[], Any]
+    policy: Callable[[Any], Policy]  # config -> Policy
+    params: Callable[[Any, EnvParams], Any]  # (config, env_params) -> its parameters
+    description: str = ""
+    in_paper: bool = False
+    trained = False
+    variants = {"base": BASE}
+    paper_table_variants = ("base",)
+    wind_variant = "base"
+    evaluation_extras = None
+
+    def seeds(self, n: int) -> tuple:
+        del n
+        return (0,)
+
+    def variant(self, name: str) -> Variant:
+        if name != "base":
+            raise ValueError(f"{self.name} has one variant, 'base', not {name!r}")
+        return BASE
+
+    def config(self, preset: str | None = None, variant: str = "base", **overrides):
+        del preset  # designed once, whatever the budget
+        self.variant(variant)
+        return self.config_type(**overrides)
+
+    def train_params(self, variant: str, env_params: EnvParams) -> EnvParams:
+        self.variant(variant)
+        return env_params
 
 
-def register(algorithm: Algorithm) -> Algorithm:
-    """Add (or replace) ``algorithm`` under its name; returns it."""
+REGISTRY: dict[str, Algorithm | Designed] = {}
+CONFIG_METHODS = ("preset", "replace", "to_dict", "from_dict")
+
+
+def register(entry: Algorithm | Designed) -> Algorithm | Designed:
+    """Add (or replace) ``entry`` under its name, after checking it; returns it. An
+    `Algorithm` must have the presets of `presets.REQUIRED`, with every variant's settings
+    valid on them (what a sweep of ``--preset tiny`` builds), and a config type with
+    `CONFIG_METHODS`."""
+    if not isinstance(entry, (Algorithm, Designed)):
+        raise TypeError(f"register takes a registry.Algorithm or registry.Designed, got "
+                        f"{type(entry).__name__}")
+    if isinstance(entry, Algorithm):
+        check_algorithm(entry)
+    REGISTRY[entry.name] = entry
+    return entry
+
+
+def check_algorithm(algorithm: Algorithm) -> None:
+    name, config_type = algorithm.name, algorithm.config_type
     if algorithm.wind_variant not in algorithm.variants:
-        raise ValueError(f"{algorithm.name}: wind_variant {algorithm.wind_variant!r} is not one "
+        raise ValueError(f"{name}: wind_variant {algorithm.wind_variant!r} is not one "
                          f"of its variants {sorted(algorithm.variants)}")
     unknown = set(algorithm.paper_table_variants) - set(algorithm.variants)
     if unknown:
-        raise ValueError(f"{algorithm.name}: table_variants {sorted(unknown)} are not variants")
-    REGISTRY[algorithm.name] = algorithm
-    return algorithm
+        raise ValueError(f"{name}: table_variants {sorted(unknown)} are not variants")
+    missing = [m for m in CONFIG_METHODS if not callable(getattr(config_type, m, None))]
+    if missing:
+        raise ValueError(f"{name}: its config type {getattr(config_type, '__name__', config_type)}"
+                         f" lacks {', '.join(missing)}; a sweep needs {', '.join(CONFIG_METHODS)}"
+                         f" (subclass x8jax.agents.config.PresetConfig)")
+    known = getattr(config_type, "PRESETS", None)
+    for preset in presets.REQUIRED:
+        if known is not None and preset not in known:
+            raise ValueError(
+                f"{name}: its config {config_type.__name__} has no preset {preset!r} (it has "
+                f"{sorted(known)}); every algorithm needs the presets {list(presets.REQUIRED)}: "
+                f"the smoke run a sweep of `--preset {preset}` trains. Add "
+                f"PRESETS[{preset!r}] to {config_type.__name__} (the sweep presets are "
+                f"{', '.join(presets.PRESETS)})")
+        for variant in algorithm.variants:
+            try:
+                algorithm.config(preset, variant)
+            except (ValueError, TypeError) as error:
+                raise ValueError(f"{name}: variant {variant!r} on preset {preset!r}, which a "
+                                 f"sweep of `--preset {preset}` builds, fails: {error}") from error
+
+
+_discovered = False
+
+
+def discover() -> None:
+    """Import the entry points of `ENTRY_POINT_GROUP` (once): each names a module that
+    registers its controllers on import, or an `Algorithm` / `Designed`, registered here."""
+    global _discovered
+    if _discovered:
+        return
+    _discovered = True
+    for point in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            loaded = point.load()
+        except Exception as error:
+            raise ValueError(f"entry point {point.name} = {point.value!r} of group "
+                             f"{ENTRY_POINT_GROUP!r} failed to import: {error}") from error
+        if isinstance(loaded, (Algorithm, Designed)):
+            register(loaded)
+
+
+def import_plugin(where: str):
+    """Import a module by name or a ``.py`` file by path (``--import``), so the controllers it
+    registers can be named; a file already imported from the same path is not run again."""
+    if where.endswith(".py"):
+        path = Path(where).resolve()
+        if not path.is_file():
+            raise ValueError(f"--import {where!r}: no such file")
+        name = path.stem
+        module = sys.modules.get(name)
+        if module is not None:
+            if Path(getattr(module, "__file__", None) or "").resolve() == path:
+                return module
+            raise ValueError(f"--import {where!r}: a module named {name!r} is imported already "
+                             f"(from {getattr(module, '__file__', None) or 'built-in'}); rename "
+                             f"the file")
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module  # before running it: dataclasses look their module up
+        spec.loader.exec_module(module)
+        return module
+    try:
+        return importlib.import_module(where)
+    except ImportError as error:
+        raise ValueError(f"--import {where!r}: cannot import it ({error}); give an importable "
+                         f"module or a path ending in .py") from error
 
 
 def names() -> tuple:
-    """Every algorithm: the built-in ones first, then any registered later."""
+    """Every controller: the built-in ones first, then any registered later."""
+    discover()
     return tuple(BUILTIN_MODULES) + tuple(n for n in REGISTRY if n not in BUILTIN_MODULES)
 
 
-def get(name: str) -> Algorithm:
-    """The algorithm called ``name`` (a built-in one is imported on first use)."""
+def paper_names() -> tuple:
+    """The controllers the paper flew: what the sweeps run unless ``--algos`` says otherwise."""
+    return tuple(name for name in names() if get(name).in_paper)
+
+
+def get(name: str) -> Algorithm | Designed:
+    """The controller called ``name`` (a built-in one is imported on first use)."""
     if name not in REGISTRY and name in BUILTIN_MODULES:
         importlib.import_module(BUILTIN_MODULES[name])
+    if name not in REGISTRY:
+        discover()
     if name not in REGISTRY:
         raise ValueError(f"unknown algorithm {name!r}; choose one of {sorted(names())}")
     return REGISTRY[name]
 
 
-def model_seeds(n: int) -> tuple:
-    """The seed integers of ``n`` models trained together (their PRNG keys' seeds)."""
-    return tuple(PAPER_SEEDS[i] if i < len(PAPER_SEEDS) else 10_000 + i for i in range(n))
+register(Designed("pid", PIDGains, lambda config: PID, lambda config, env_params: config,
+                  "the paper's PID (Table 1)", in_paper=True))

@@ -25,6 +25,7 @@ import numpy as np
 import scipy.linalg
 from flax import struct
 
+from x8jax.agents import registry
 from x8jax.control import linear
 from x8jax.control.trim import trim, trimmed_state
 from x8jax.task.env import EnvParams
@@ -161,3 +162,8 @@ def lqr_act(gains: LQRGains, memory: linear.ControllerMemory, obs, key):
 
 
 LQR = Policy(init=lambda key: linear.initial_memory(), act=lqr_act)
+
+
+registry.register(registry.Designed(
+    name="lqr", config_type=LQRConfig, policy=lambda config: LQR, params=schedule,
+    description="beyond the paper: gain-scheduled LQR with integral action (x8jax.control.lqr)"))

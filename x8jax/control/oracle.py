@@ -29,6 +29,7 @@ import jax.numpy as jnp
 from flax import struct
 from jax.flatten_util import ravel_pytree
 
+from x8jax.agents import registry
 from x8jax.agents.tdmpc2.config import TDMPC2Config
 from x8jax.agents.tdmpc2.planner import initial_mean, plan
 from x8jax.agents.tdmpc2.world_model import ModelFunctions
@@ -138,3 +139,8 @@ def oracle_policy(config: OracleConfig) -> Policy:
         return action, OracleMemory(shadow=shadow, mean=mean, started=jnp.asarray(True))
 
     return Policy(init=init, act=act)
+
+
+registry.register(registry.Designed(
+    name="mppi-oracle", config_type=OracleConfig, policy=oracle_policy, params=oracle_params,
+    description="beyond the paper: TD-MPC2's MPPI on the true simulator (x8jax.control.oracle)"))

@@ -1,11 +1,21 @@
-"""Budget presets. ``quick`` fits a 2-core CPU; ``paper`` is the paper's budget and 5 seeds;
-``tiny`` is a smoke run of the whole pipeline in about a minute (meaningless numbers).
+"""The paper's settings and the sweeps' budget presets, in one place that everything reads.
 
-Each algorithm reads its own settings for a preset name from its config (see x8jax.agents);
-this table holds what the sweep itself needs: seeds per run, and evaluation key sets per wind
-setting (the wind draws differ per key set; their spread is sampling noise the paper's single
-draw also carried).
+`PRESETS`: what a sweep itself needs per preset name (seeds trained together per run and
+evaluation key sets per wind setting; the wind draws differ per key set, and their spread is
+sampling noise the paper's single draw also carried). ``quick`` fits a 2-core CPU; ``paper``
+is the paper's budget and 5 seeds; ``tiny`` is a smoke run of the whole pipeline in about a
+minute (meaningless numbers), and every registered algorithm must have it (`REQUIRED`). Each
+algorithm reads its own settings for a preset name from its config (``Config.PRESETS``).
+
+`PAPER_SEEDS` and `CAPS_WEIGHT` are the paper's seeds and CAPS temporal weight.
 """
+
+from __future__ import annotations
+
+# The paper's seeds name the first five models' PRNG keys (another framework's random streams
+# cannot be matched); further models get 10000 + i.
+PAPER_SEEDS = (1, 2164, 2989, 4508, 6930)
+CAPS_WEIGHT = 0.05  # the paper's CAPS temporal weight lambda_T, for every algorithm
 
 PRESETS = {
     "tiny": {"seeds": 1, "key_sets": 1,
@@ -22,10 +32,24 @@ PRESETS = {
     "fast": {"seeds": 5, "key_sets": 4,
              "description": "ours, not the paper's settings: each agent's fast setting"},
 }
+# The presets every trained algorithm's config must have, checked when it is registered: the
+# smoke run the tests, `--preset tiny` and a newcomer's first sweep read. The others are looked
+# up when a sweep asks for them (an unknown one is an error naming the config's presets).
+REQUIRED = ("tiny",)
+
+
+def check_preset(preset: str) -> None:
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+
+
+def model_seeds(n: int) -> tuple:
+    """The seed integers of ``n`` models trained together (their PRNG keys' seeds)."""
+    return tuple(PAPER_SEEDS[i] if i < len(PAPER_SEEDS) else 10_000 + i for i in range(n))
 
 
 def seeds_for(preset: str, controller, requested: int | None = None) -> int:
-    """Seeds trained together for ``controller`` (a `Controller`) under ``preset``: 1 for a
+    """Seeds trained together for ``controller`` (a registry entry) under ``preset``: 1 for a
     controller that is not trained, else ``requested`` (--seeds) or the preset's count."""
     if not controller.trained:
         return 1
