@@ -188,7 +188,7 @@ def test_set_reaches_the_trained_config_and_its_fingerprint(tmp_path, monkeypatc
     class Stop(Exception):
         pass
 
-    def capture(controller, setup, variant, run_dir, progress):
+    def capture(controller, setup, variant, run_dir, progress, log_metrics=None):
         seen.append((setup, run_dir))
         raise Stop
     monkeypatch.setattr(runner, "obtain", capture)
