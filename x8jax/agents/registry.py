@@ -292,7 +292,9 @@ def get(name: str) -> Algorithm | Designed:
     if name not in REGISTRY:
         discover()
     if name not in REGISTRY:
-        raise ValueError(f"unknown algorithm {name!r}; choose one of {sorted(names())}")
+        raise ValueError(f"unknown algorithm {name!r}; choose one of {sorted(names())} (one "
+                         f"from outside x8jax: --import its module or .py file, or install "
+                         f"it with an {ENTRY_POINT_GROUP!r} entry point)")
     return REGISTRY[name]
 
 
