@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from experiments.__main__ import main, parse_overrides
+from experiments.__main__ import main
+from experiments.cli_args import parse_overrides
 from experiments.reports import write_report
 from experiments.stats import across_seeds_section, bootstrap_interval
 from experiments.sweeps import expand
@@ -188,7 +189,7 @@ def test_set_reaches_the_trained_config_and_its_fingerprint(tmp_path, monkeypatc
     class Stop(Exception):
         pass
 
-    def capture(controller, setup, variant, run_dir, progress, metric_log):
+    def capture(controller, setup, variant, run_dir, progress, log_metrics=None):
         seen.append((setup, run_dir))
         raise Stop
     monkeypatch.setattr(runner, "obtain", capture)
