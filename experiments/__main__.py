@@ -30,6 +30,10 @@ from experiments.cli_args import csv_list, import_modules, parse_overrides
 from experiments.sweeps import SWEEPS, expand
 from x8jax.agents import registry
 from x8jax.agents.presets import PRESETS, check_preset
+from x8jax.sim.wind import LEVELS
+from x8jax.task.targets import REFERENCE_SETS
+
+REFS = ", ".join(REFERENCE_SETS)
 
 
 def package_version() -> str:
@@ -115,9 +119,9 @@ def main(argv=None) -> int:
     agents.add_argument("--variants", default=None,
                         help="comma list of base, caps, avp, turbulence, gusts (default: all)")
     agents.add_argument("--refs", default=None,
-                        help="comma list of easy, medium, hard: fly only these (default: all)")
+                        help=f"comma list of {REFS}: fly only these (default: all)")
     agents.add_argument("--levels", default=None,
-                        help="comma list of wind levels off, light, moderate, severe: fly only "
+                        help=f"comma list of wind levels {', '.join(LEVELS)}: fly only "
                              "these (default: all)")
     fly = sub.add_parser("fly", help="fly one saved policy or paper checkpoint on one setting: "
                                      "metrics, trajectory PNG and CSV")
@@ -127,7 +131,7 @@ def main(argv=None) -> int:
     add_import(fly)
     fly.add_argument("--level", default="off")
     aim = fly.add_mutually_exclusive_group()
-    aim.add_argument("--refs", default="easy", help="reference set: easy, medium or hard")
+    aim.add_argument("--refs", default="easy", help=f"reference set: one of {REFS}")
     aim.add_argument("--target", nargs=2, type=float, metavar=("PHI", "THETA"),
                      help="one target, degrees")
     fly.add_argument("--out", default="results/fly", help="output directory")
@@ -153,7 +157,7 @@ def main(argv=None) -> int:
     scoring.add_argument("--scenario", default="nominal")
     scoring.add_argument("--level", default="off")
     scoring.add_argument("--refs", default=None,
-                         help="comma list of easy, medium, hard (default: all three without "
+                         help=f"comma list of {REFS} (default: all three without "
                               "wind, easy and medium under wind, as the paper)")
     scoring.add_argument("--seeds", type=int, default=1,
                          help="evaluation seeds (the sweeps' key sets 0 ... N-1; default 1)")
