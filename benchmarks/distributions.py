@@ -257,15 +257,15 @@ def train_bit_rows():
     env_params = make_params("nominal", max_steps=300)
     keys = jnp.stack([jax.random.PRNGKey(s) for s in (1, 2164)])
     rows = []
-    for name, module, config, patch in (
-            ("ppo", ppo, ppo.PPOConfig.preset("tiny"),
+    for name, module, config, patch_target, patch in (
+            ("ppo", ppo, ppo.PPOConfig.preset("tiny"), ppo,
              {"normal_log_prob": distrax_log_prob, "normal_entropy": distrax_entropy}),
-            ("ppo, entropy only", ppo, ppo.PPOConfig.preset("tiny"),
+            ("ppo, entropy only", ppo, ppo.PPOConfig.preset("tiny"), ppo,
              {"normal_entropy": distrax_entropy}),
-            ("sac", sac, sac.SACConfig.preset("tiny"),
+            ("sac", sac, sac.SACConfig.preset("tiny"), sac.networks,
              {"sample_action": distrax_sample_action})):
         hand = jax.device_get(jax.jit(jax.vmap(module.make_train(config, env_params)))(keys))
-        with patched(module, **patch):
+        with patched(patch_target, **patch):
             swapped = jax.device_get(
                 jax.jit(jax.vmap(module.make_train(config, env_params)))(keys))
         differing = [jax.tree_util.keystr(path) for (path, a), b in zip(
