@@ -25,10 +25,9 @@ import time
 from pathlib import Path
 
 import jax
-import numpy as np
 
 from experiments.controllers import make_setup, obtain
-from experiments.paper_values import WIND_REFS, WIND_VARIANT, paper_value
+from experiments.paper_values import WIND_VARIANT, paper_value
 from experiments.runner import (combine_key_sets, load_records, log, save_records,
                                 save_trajectories, write_figures, write_json_atomic)
 from experiments.sweeps import NO_WIND_EVALS, WIND_EVALS, Run
@@ -38,6 +37,7 @@ from x8jax import LEVELS, REFERENCE_SETS, evaluate_policy, make_params
 from x8jax.agents import registry
 from x8jax.interop.paper_checkpoints import (ALGORITHMS, LAYOUT, SOURCE, available,
                                             load_paper_agents)
+from validation.paper_errors import error_table, signed_percent
 from validation.paper_replay import replay
 
 DEFAULT_OUT = "results/paper-agents"
@@ -52,9 +52,6 @@ REPLAY = "replay"  # the key_set of an evaluation flown with the paper's own ran
 SETTING_KEY = EVALUATION_KEY[:-1]
 SUMMARY_CSV_KEYS = CSV_KEYS + ("source", "paper_variant", "n_key_sets", "rmse_spread",
                                "rmse_rel_error", "replay_rmse", "replay_rel_error")
-# The settings each scenario's mean signed error is taken over: (levels, reference sets).
-ERROR_SETTINGS = {"nominal": (("off",), REFERENCE_SETS),
-                  **{s: (LEVELS[1:], WIND_REFS) for s in ("turbulence", "gusts")}}
 SPREAD_LABEL = "std over key sets"
 
 
@@ -177,10 +174,6 @@ def summarize(evaluations: list) -> list:
     return [setting_summary(group) for group in groups.values()]
 
 
-def signed_percent(value) -> str:
-    return "-" if value is None else f"{100 * value:+.2f} %"
-
-
 def comparison_table(records: list) -> str:
     """Every setting: ours (mean over key sets) ± spread and ± SEM, the paper's, signed error."""
     lines = ["### Ours beside the paper", "",
@@ -200,33 +193,6 @@ def error_summary(records: list) -> str:
     """`error_table` under its heading ("" if no record has a paper value)."""
     table = error_table(records)
     return f"### Signed error against the paper\n\n{table}" if table else ""
-
-
-def error_table(records: list) -> str:
-    """Per (controller, variant, scenario): the mean and the largest signed error against the
-    paper over `ERROR_SETTINGS` (no wind: easy/medium/hard; wind: light/moderate/severe x
-    easy/medium), of the key sets' mean and of the replay, and how many settings were flown."""
-    groups = {}
-    for r in records:
-        levels, refs = ERROR_SETTINGS[r["scenario"]]
-        if r["rmse_rel_error"] is not None and r["level"] in levels and r["refs"] in refs:
-            groups.setdefault((r["controller"], r["variant"], r["scenario"]), []).append(r)
-    if not groups:
-        return ""
-    lines = ["| controller | variant | scenario | over | settings flown | mean signed error | "
-             "largest |error| | replayed: mean signed error | largest |error| |",
-             "|" + "---|" * 9]
-    for (controller, variant, scenario), rows in groups.items():
-        levels, refs = ERROR_SETTINGS[scenario]
-        over = "/".join(refs) if scenario == "nominal" else f"{'/'.join(levels)} x {'/'.join(refs)}"
-        cells = []
-        for name in ("rmse_rel_error", "replay_rel_error"):
-            errors = [r[name] for r in rows if r.get(name) is not None]
-            cells += ([signed_percent(np.mean(errors)), f"{100 * max(map(abs, errors)):.2f} %"]
-                      if errors else ["-", "-"])
-        lines.append(f"| {controller} | {variant} | {scenario} | {over} | {len(rows)} of "
-                     f"{len(levels) * len(refs)} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
 
 
 HEADING = ("Report: the paper's agents in x8jax\n\n"

@@ -6,7 +6,7 @@ refs); RMSE SEM where the paper gives it. Keys use this project's names: the win
 """
 
 from x8jax.sim.wind import LEVELS
-from x8jax.task.targets import REFERENCE_SETS
+from x8jax.task.targets import WIND_REFERENCE_SETS
 
 # (controller, variant) -> refs -> (rmse, rmse_sem, fluct), no wind (Tables 5 and 6).
 NO_WIND = {
@@ -36,7 +36,7 @@ TABLE5_NOMINAL = {("pid", "base"): (0.0420, 0.0), ("ppo", "base"): (0.0529, 0.00
                   ("sac", "base"): (0.0664, 0.0083), ("tdmpc2", "base"): (0.0381, 0.0010)}
 
 # The reference sets the paper flies under wind (Figures 4 and 5): easy and medium.
-WIND_REFS = REFERENCE_SETS[:2]
+WIND_REFS = WIND_REFERENCE_SETS
 
 # controller -> refs (WIND_REFS) -> avg RMSE per level (LEVELS; Figures 4 and 5). PPO and SAC
 # with CAPS, TD-MPC AVP.

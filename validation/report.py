@@ -15,6 +15,7 @@ import numpy as np  # noqa: E402
 from validation.compare import (ANGLES, CHANNELS, LAGS, StatsResult, TraceResult,  # noqa: E402
                                 angle_difference)
 from validation.jsbsim_model import EARTHS  # noqa: E402
+from validation.paper_errors import error_table  # noqa: E402
 from validation.runner import STATES  # noqa: E402
 from validation.scenarios import KINDS  # noqa: E402
 
@@ -212,7 +213,6 @@ def developed_section(stats) -> list[str]:
 def paper_agents_section(folder) -> list[str]:
     """The paper's own trained agents flown in x8jax (`python -m experiments paper-agents`):
     its signed errors against the paper, from the records in ``folder`` if they exist."""
-    from experiments.paper_agents import error_table
     path = Path(folder) / "summary.json"
     lines = ["## The paper's agents in x8jax", ""]
     if not path.exists():

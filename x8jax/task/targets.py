@@ -6,6 +6,7 @@ Episode k of a set flies target k. "Nominal" in the paper's tables is the mean o
 import numpy as np
 
 REFERENCE_SETS = ("easy", "medium", "hard")
+WIND_REFERENCE_SETS = REFERENCE_SETS[:2]  # the paper flies its wind settings on easy and medium
 
 _TARGETS_DEG = {
     # phi ~ U(-30, 30), theta ~ U(-20, 20)
