@@ -13,9 +13,11 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from experiments.__main__ import main, parse_overrides
+from experiments.__main__ import main
+from experiments.cli_args import parse_overrides
+from experiments.reports import write_report
+from experiments.stats import across_seeds_section, bootstrap_interval
 from experiments.sweeps import expand
-from experiments.tables import across_seeds_section, bootstrap_interval, write_report
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -142,7 +144,7 @@ def test_report_gives_iqm_and_probability_of_improvement_across_seeds(tmp_path):
 
 
 def test_tables_name_the_preset_and_the_settings_a_run_was_given_with_set(tmp_path):
-    from experiments.tables import write_markdown
+    from experiments.reports import write_markdown
     record = {"controller": "tdmpc2", "variant": "base", "train_scenario": "nominal",
               "scenario": "nominal", "level": "off", "refs": "easy", "n_seeds": 2, "rmse": 0.03,
               "roll_rmse": 0.03, "pitch_rmse": 0.02, "fluct": 0.001, "n_out_of_bounds": 0}
@@ -187,7 +189,7 @@ def test_set_reaches_the_trained_config_and_its_fingerprint(tmp_path, monkeypatc
     class Stop(Exception):
         pass
 
-    def capture(controller, setup, variant, run_dir, progress):
+    def capture(controller, setup, variant, run_dir, progress, log_metrics=None):
         seen.append((setup, run_dir))
         raise Stop
     monkeypatch.setattr(runner, "obtain", capture)

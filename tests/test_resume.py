@@ -10,10 +10,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments.controllers import get_controller
+from experiments.controllers import make_setup
 from x8jax import make_params
-from x8jax.agents import ppo, tdmpc2
-from x8jax.agents.common import run_training
+from x8jax.agents import ppo, registry, tdmpc2
+from x8jax.agents.host_loop import run_training
 from x8jax.agents.resume import load_progress, save_progress
 
 KEYS = jnp.stack([jax.random.PRNGKey(1), jax.random.PRNGKey(2)])
@@ -34,10 +34,10 @@ def stop_after(calls: int):
     return progress
 
 
-@pytest.mark.slow  # PPO trained twice; the fast tier resumes the registry's constant algorithm and TD-MPC2
+@pytest.mark.slow  # PPO trained twice; the fast tier resumes the toy algorithm and TD-MPC2
 def test_training_resumes_from_its_last_chunk_with_the_same_bits(tmp_path):
     """PPO in blocks of one model (`sharding.BlockPlacement`); over the default mesh:
-    tests/test_registry.py (the constant algorithm, cheap to compile) and TD-MPC2's
+    tests/test_registry.py (examples/toy_agent.py, cheap to compile) and TD-MPC2's
     mid-burst resume in tests/test_tdmpc2.py."""
     trainer = ppo.make_trainer(ppo.PPOConfig.preset("tiny"), make_params("nominal", max_steps=300))
     reference, _ = run_training(trainer, KEYS, progress=None, chunk=2, block_size=1)
@@ -58,7 +58,7 @@ def test_a_saved_tdmpc2_planner_plans_as_before(tmp_path):
     """The world model (layers in tuples) survives the policy format with its tree structure;
     the planner loaded from it gives the same actions and mean."""
     from x8jax.agents import checkpoint
-    from x8jax.env import ACTION_SIZE, OBS_SIZE
+    from x8jax.task.env import ACTION_SIZE, OBS_SIZE
     config = tdmpc2.TDMPC2Config.preset("tiny")
     params = jax.jit(jax.vmap(lambda k: tdmpc2.init_params(config, k, OBS_SIZE, ACTION_SIZE)))(
         jax.random.split(jax.random.PRNGKey(0), 2))
@@ -125,11 +125,11 @@ def test_records_and_progress_are_fsynced_before_the_rename(tmp_path, monkeypatc
 
 
 def test_fingerprint_follows_config_seeds_and_training_scenario():
-    ppo_controller = get_controller("ppo")
+    ppo_controller = registry.get("ppo")
     nominal = make_params("nominal")
 
     def fingerprint(variant="base", preset="tiny", params=nominal, seeds=2):
-        return ppo_controller.setup(variant, preset, params, seeds).fingerprint()
+        return make_setup(ppo_controller, variant, preset, params, seeds).fingerprint()
 
     assert fingerprint() == fingerprint()
     others = [fingerprint(variant="caps"), fingerprint(variant="avp"), fingerprint(preset="quick"),

@@ -23,8 +23,9 @@ import pytest
 from experiments import runner, safety
 from experiments.__main__ import main
 from x8jax.agents import interrupt, ppo, ranges, registry
-from x8jax.agents.common import PresetConfig, Trainer
-from x8jax.policies import Policy, no_state
+from x8jax.agents.config import PresetConfig
+from x8jax.agents.trainer import Trainer
+from x8jax.task.policies import Policy, no_state
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -235,6 +236,8 @@ def test_out_of_range_settings_are_refused_naming_field_value_and_range(capsys, 
 def test_every_numeric_field_of_every_preset_has_a_range_and_is_in_it():
     for name in registry.names():
         algorithm = registry.get(name)
+        if not algorithm.trained:  # a designed controller's config has no presets
+            continue
         for preset in algorithm.config_type.PRESETS:
             config = algorithm.config(preset)  # checked on the way
             unruled = [f for f in ranges.numeric_fields(config) if ranges.rule_for(name, f)

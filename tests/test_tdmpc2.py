@@ -8,15 +8,15 @@ import pytest
 
 from x8jax import AttitudeEnv, make_params
 from x8jax.agents import registry, tdmpc2
-from x8jax.agents.common import run_training
+from x8jax.agents.host_loop import run_training
 from x8jax.agents.tdmpc2 import losses, world_model as wm
 from x8jax.agents.tdmpc2.config import heuristic_discount
 from x8jax.agents.tdmpc2.losses import running_scale
 from x8jax.agents.tdmpc2.planner import held, initial_mean, plan, planner_policy
 from x8jax.agents.tdmpc2.train import (collect_actions, empty_replay, env_step, init_state,
                                        make_optimizers, sample_batch)
-from x8jax.env import ACTION_SIZE, OBS_NAMES, OBS_SIZE
-from x8jax.policies import Policy
+from x8jax.task.env import ACTION_SIZE, OBS_NAMES, OBS_SIZE
+from x8jax.task.policies import Policy
 
 TINY = tdmpc2.TDMPC2Config.preset("tiny")
 ALGORITHM = registry.get("tdmpc2")
