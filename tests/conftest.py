@@ -1,6 +1,7 @@
 """Shared fixtures (the default X8, a helper that flies the bare simulator) and the two tiers.
 
-**Fast tier** (``python -m pytest``, at most 5 minutes on a 2-core CPU): every module's
+**Fast tier** (``python -m pytest``, at most 5 minutes on a 2-core CPU with the compilation
+cache below warm; the first run, which fills it, takes longer): every module's
 behaviour on tiny shapes: physics, wind, the task, evaluation, each agent's losses and one
 short training, the command line's errors, the interfaces, resume and the registry.
 
@@ -11,10 +12,15 @@ notebook, the paper's agents, multi-device and multi-process runs, and the ident
 train or compile a whole program a second time (the same bits beside other seeds, after a
 resume, through the host loop) where a fast test already runs that program once.
 
-Compilation dominates both tiers, so one persistent compilation cache serves a whole session:
-its workers and the subprocesses they start share it, and a program compiled twice (the same
-evaluation in several files, a subprocess sweep and its rerun) compiles once. It starts empty,
-in a temporary folder removed at the end, so no session reads another's.
+Compilation dominates both tiers, so one persistent compilation cache serves the tests: the
+workers and the subprocesses they start share it, so a program compiled twice (the same
+evaluation in several files, a subprocess sweep and its rerun) compiles once, and it is kept
+between runs, so the next run compiles only what changed. It lives in `cache_folder()`
+(``X8JAX_TEST_COMPILATION_CACHE`` names another; ``X8JAX_TEST_COMPILATION_CACHE=fresh`` gives a
+run a new empty one, removed at its end), one per JAX version, trimmed to `CACHE_MAX_BYTES` by
+JAX itself, least recently used first. A cached program is the program XLA compiles (JAX keys
+each entry on the program, its compile options, the devices and the versions), so a warm run
+tests what a cold one does, sooner.
 """
 
 import os
@@ -31,20 +37,35 @@ from x8jax.sim import simulator
 from x8jax.sim.wind import WindConfig
 
 CACHE_VARIABLE = "X8JAX_TEST_COMPILATION_CACHE"
+CACHE_MAX_BYTES = 2 * 1024**3  # a whole run of both tiers writes well under 100 MB
+
+
+def cache_folder() -> str:
+    """The compilation cache kept between runs: under ``$XDG_CACHE_HOME`` (default
+    ``~/.cache``), one folder per JAX and jaxlib version."""
+    import jaxlib
+    root = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(root, "x8jax", f"jax-tests-{jax.__version__}-{jaxlib.__version__}")
 
 
 def pytest_configure(config):
-    """The session's compilation cache: made by the first process (the controller when tests
-    run in workers), inherited by the workers and subprocesses through the environment."""
-    if CACHE_VARIABLE not in os.environ:
+    """The compilation cache: chosen by the first process (the controller when tests run in
+    workers), inherited by the workers and subprocesses through the environment."""
+    requested = os.environ.get(CACHE_VARIABLE)
+    if requested == "fresh":
         os.environ[CACHE_VARIABLE] = tempfile.mkdtemp(prefix="x8jax-jax-cache-")
         config.add_cleanup(lambda: shutil.rmtree(os.environ.pop(CACHE_VARIABLE), True))
+    elif requested is None:
+        os.environ[CACHE_VARIABLE] = cache_folder()
     cache = os.environ[CACHE_VARIABLE]
+    os.makedirs(cache, exist_ok=True)
     os.environ.update(JAX_COMPILATION_CACHE_DIR=cache, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
-                      JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+                      JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0",
+                      JAX_COMPILATION_CACHE_MAX_SIZE=str(CACHE_MAX_BYTES))
     jax.config.update("jax_compilation_cache_dir", cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    jax.config.update("jax_compilation_cache_max_size", CACHE_MAX_BYTES)
 
 
 # Start JAX now, on its default devices (one CPU device unless XLA_FLAGS says otherwise): the

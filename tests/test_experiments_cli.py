@@ -109,11 +109,10 @@ def sweep_command(out):
 
 @pytest.fixture(scope="module")
 def whole_sweep(tmp_path_factory):
-    """One uninterrupted sweep in its own process, and the environment it ran with: a
-    persistent compilation cache the kill-and-rerun test's processes reuse."""
+    """One uninterrupted sweep in its own process, and the environment it ran with (with the
+    tests' compilation cache, `conftest.py`, which the kill-and-rerun test's processes reuse)."""
     root = tmp_path_factory.mktemp("sweep")
-    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(root / "jax-cache"),
-           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "PYTHONPATH": ROOT}
+    env = {**os.environ, "PYTHONPATH": ROOT}
     out = root / "whole"
     subprocess.run(sweep_command(out), cwd=ROOT, env=env, check=True, capture_output=True)
     return out, env

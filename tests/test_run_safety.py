@@ -90,14 +90,13 @@ def register_wait():
                                          policy=lambda config: WAIT_POLICY))
 
 
-def wait_sweep(out, cache) -> tuple:
-    """The command line of a sweep training the waiting algorithm, and its environment: a
-    persistent compilation cache shared by the test's processes."""
+def wait_sweep(out) -> tuple:
+    """The command line of a sweep training the waiting algorithm, and its environment (with
+    the tests' compilation cache, `conftest.py`, shared by the test's processes)."""
     code = ("import sys; sys.path.insert(0, sys.argv.pop(1)); import test_run_safety; "
             "test_run_safety.register_wait(); from experiments.__main__ import main; "
             "sys.exit(main())")
-    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(cache),
-           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"}
+    env = dict(os.environ)
     return ([sys.executable, "-c", code, str(ROOT / "tests"), "run", "nominal", "--algos",
              "wait", "--preset", "tiny", "--cpu-devices", "1", "--out", str(out)], env)
 
@@ -155,10 +154,10 @@ def test_sigterm_mid_training_keeps_the_progress_and_the_printed_command_resumes
     """The uninterrupted sweep runs beside the one stopped; the rerun reuses their compiled
     programs (the persistent cache: a rerun in 16 s instead of 22 s, measured)."""
     whole, stopped = tmp_path / "whole", tmp_path / "stopped"
-    command, env = wait_sweep(whole, tmp_path / "jax-cache")
+    command, env = wait_sweep(whole)
     uninterrupted = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
                                      stderr=subprocess.PIPE, text=True)
-    command, env = wait_sweep(stopped, tmp_path / "jax-cache")
+    command, env = wait_sweep(stopped)
     proc = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
