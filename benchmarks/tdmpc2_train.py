@@ -36,7 +36,7 @@ from experiments.cli_args import config_fields, typed_value
 from x8jax import evaluate_policy, make_params
 from x8jax.agents import checkpoint, registry, tdmpc2
 from x8jax.agents.host_loop import run_training
-from x8jax.task.targets import targets_rad
+from x8jax.task.targets import REFERENCE_SETS, targets_rad
 
 ALGORITHM = registry.get("tdmpc2")
 
@@ -90,13 +90,14 @@ def main(argv=None):
                         help="iterations per host call (default: about 20 calls in all)")
     parser.add_argument("--print-every", type=float, default=15.0,
                         help="seconds between progress lines (0: after every call)")
-    parser.add_argument("--refs", default="easy,medium,hard",
+    flight = parser.add_argument_group("the evaluation after training")
+    flight.add_argument("--refs", default=",".join(REFERENCE_SETS),
                         help="no-wind reference sets to fly after training ('' for none)")
-    parser.add_argument("--targets", type=int,
+    flight.add_argument("--targets", type=int,
                         help="fly only the first N targets of each set (default: all 25)")
-    parser.add_argument("--eval-key", type=int, default=0,
+    flight.add_argument("--eval-key", type=int, default=0,
                         help="seed of the evaluation's key (the planner's samples)")
-    parser.add_argument("--untrained", action="store_true",
+    flight.add_argument("--untrained", action="store_true",
                         help="also fly the planner with the untrained weights")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         dest="settings", help="override a config field (repeatable), e.g. "

@@ -43,12 +43,11 @@ class SimSwitches:
     turbulence_airspeed: str = "true"
 
     def __post_init__(self):
-        if self.integrator not in INTEGRATORS:
-            raise ValueError(f"unknown integrator {self.integrator!r}; choose one of "
-                             f"{INTEGRATORS}")
-        if self.turbulence_airspeed not in TURBULENCE_AIRSPEEDS:
-            raise ValueError(f"unknown turbulence_airspeed {self.turbulence_airspeed!r}; choose "
-                             f"one of {TURBULENCE_AIRSPEEDS}")
+        for name, allowed in (("integrator", INTEGRATORS),
+                              ("turbulence_airspeed", TURBULENCE_AIRSPEEDS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"unknown {name} {getattr(self, name)!r}; choose one of "
+                                 f"{allowed}")
 
 
 @struct.dataclass

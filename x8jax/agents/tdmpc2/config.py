@@ -226,12 +226,9 @@ class TDMPC2Config(PresetConfig):
             if start not in PLAN_STARTS:
                 raise ValueError(f"{prefix}plan_start {start!r} must be one of "
                                  f"{list(PLAN_STARTS)}")
-        if self.collect_with not in COLLECTORS:
-            raise ValueError(f"collect_with {self.collect_with!r} must be one of "
-                             f"{list(COLLECTORS)}")
-        if self.eval_action not in EVAL_ACTIONS:
-            raise ValueError(f"eval_action {self.eval_action!r} must be one of "
-                             f"{list(EVAL_ACTIONS)}")
+        for name, allowed in (("collect_with", COLLECTORS), ("eval_action", EVAL_ACTIONS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} {getattr(self, name)!r} must be one of {list(allowed)}")
         if self.num_q < 2:
             raise ValueError(f"num_q must be at least 2 (two heads are drawn), got {self.num_q}")
         if isinstance(self.discount, str):
