@@ -214,11 +214,14 @@ def main(argv=None) -> int:
             from experiments.metric_logs import check_log
             check_log(args.log[0])
         if args.dry_run:
+            from experiments.controllers import run_setup
             footprints = safety.run_footprints(runs, args.preset, args.seeds, overrides)
             for r in runs:
                 changed = "".join(f", {key}={value!r}"
                                   for key, value in overrides.get(r.controller, {}).items())
-                print(f"{r.controller}/{r.variant} trained on {r.train_scenario}{changed}: "
+                config_id = run_setup(r, args.preset, args.seeds, overrides)[2].fingerprint()
+                print(f"{r.controller}/{r.variant} trained on {r.train_scenario}{changed} "
+                      f"[config {config_id}]: "
                       + ", ".join(f"{e.scenario}/{e.level}/{e.refs}" for e in r.evaluations)
                       + (memory_text(*footprints[r]) if r in footprints else ""))
             return 0

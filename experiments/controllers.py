@@ -22,6 +22,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from x8jax import make_params
+from x8jax.agents import registry
+from x8jax.agents.presets import seeds_for
 from x8jax.task.env import EnvParams
 
 
@@ -66,6 +69,17 @@ def make_setup(entry, variant: str, preset: str | None, train_params: EnvParams,
     preset's and the variant's (``--set``). A designed controller has one "seed"."""
     return Setup(entry.config(preset, variant, **(overrides or {})),
                  entry.train_params(variant, train_params), entry.seeds(n_seeds))
+
+
+def run_setup(run, preset: str, seeds: int | None = None, overrides: dict | None = None):
+    """``(entry, n_seeds, setup)`` of one sweep run (an `experiments.sweeps.Run`): its registry
+    entry, the seeds it trains together (``seeds`` None: the preset's) and its `Setup`, whose
+    `fingerprint` is the config id that its records carry and that ``--dry-run`` prints."""
+    entry = registry.get(run.controller)
+    n_seeds = seeds_for(preset, entry, seeds)
+    setup = make_setup(entry, run.variant, preset, make_params(run.train_scenario), n_seeds,
+                       (overrides or {}).get(run.controller, {}))
+    return entry, n_seeds, setup
 
 
 def budget(entry, setup: Setup) -> int:

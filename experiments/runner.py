@@ -19,16 +19,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.controllers import make_setup, obtain
+from experiments.controllers import obtain, run_setup
 from experiments.paper_values import paper_trained_on, paper_value
 from experiments.sweeps import expand
 from experiments import figures
 from experiments.reports import CSV_KEYS, PRESET_LABELS, write_csv, write_markdown, write_report
 from experiments.tables import robustness_tables, set_text
 from x8jax import evaluate_policy, make_params, targets_rad
-from x8jax.agents import registry, sharding
+from x8jax.agents import sharding
 from x8jax.agents.interrupt import Interrupted, check_stop
-from x8jax.agents.presets import key_sets_for, seeds_for
+from x8jax.agents.presets import key_sets_for
 from x8jax.task.evaluate import make_first_seed_rollout, seed_statistics
 
 RECORD_KEY = ("controller", "variant", "train_scenario", "preset", "config_id", "scenario",
@@ -260,11 +260,8 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
         f"[{jax.devices()[0].platform}]")
     start, finished = time.time(), 0
     for run in runs:
-        controller = registry.get(run.controller)
-        n_seeds = seeds_for(preset, controller, seeds)
+        controller, n_seeds, setup = run_setup(run, preset, seeds, overrides)
         changes = (overrides or {}).get(run.controller, {})
-        setup = make_setup(controller, run.variant, preset, make_params(run.train_scenario),
-                           n_seeds, changes)
         config_id = setup.fingerprint()
         base = {"controller": run.controller, "variant": run.variant,
                 "train_scenario": run.train_scenario, "preset": preset,

@@ -71,6 +71,8 @@ def test_run_pid_on_the_no_wind_sets_writes_summary_and_rerun_skips(tmp_path, ca
     assert main(args) == 0
     assert "skipped" in capsys.readouterr().out
     assert json.loads((out_dir / "summary.json").read_text()) == records
+    assert main([*args, "--dry-run"]) == 0  # names the config id that the records carry
+    assert f"pid/base trained on nominal [config {easy['config_id']}]:" in capsys.readouterr().out
 
 
 @pytest.mark.slow  # 19 evaluations of the whole protocol; the no-wind test above is the fast one
