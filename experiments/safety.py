@@ -55,18 +55,15 @@ def folder_lock(out_dir: str, command: str):
 def run_footprints(runs, preset: str, seeds, overrides: dict) -> dict:
     """``{run: (models, Footprint)}`` for every trained run, from its config alone (traced, not
     compiled; runs whose state has the same shapes share one trace)."""
-    from experiments.controllers import make_setup
-    from x8jax import make_params
+    from experiments.controllers import run_setup
     from x8jax.agents import registry
     from x8jax.agents.footprint import model_footprint
     from x8jax.agents.presets import seeds_for
     traced, out = {}, {}
     for r in runs:
-        controller = registry.get(r.controller)
-        if not controller.trained:
+        if not registry.get(r.controller).trained:
             continue
-        setup = make_setup(controller, r.variant, preset, make_params(r.train_scenario), 1,
-                           overrides.get(r.controller, {}))
+        controller, _, setup = run_setup(r, preset, 1, overrides)  # one model's footprint
         shapes = (r.controller, r.train_scenario, shape_config(setup.config))
         if shapes not in traced:
             trainer = controller.make_trainer(setup.config, setup.train_params)
