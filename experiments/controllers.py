@@ -100,9 +100,7 @@ def obtain(controller, setup: Setup, variant: str, run_dir: str, progress,
         return policy, jax.tree.map(lambda x: jnp.asarray(x)[None], params), {}
     from x8jax.agents import checkpoint, sharding
     policy_dir = os.path.join(run_dir, "policy")
-    if sharding.process_count() > 1:  # every process decides alike whether to train
-        from jax.experimental import multihost_utils
-        multihost_utils.sync_global_devices(f"obtain {run_dir}")
+    sharding.meet("obtain a policy")  # every process decides alike whether to train
     if os.path.exists(os.path.join(policy_dir, "policy.json")):
         saved = checkpoint.load_policy(policy_dir)
         progress(f"  {controller.name}/{variant}: trained policy loaded from {policy_dir}")

@@ -68,6 +68,8 @@ TWO_PROCESSES = textwrap.dedent("""
     from x8jax import make_params
     from x8jax.agents import registry, sharding
 
+    if process == 1:  # reach the gather later than gloo's 30 s set-up would wait
+        import time; time.sleep(float(sys.argv[4]))
     sharding.set_default_block_size(1)
     ppo = registry.get("ppo")
     setup = make_setup(ppo, "base", "tiny", make_params("nominal"), 4)
@@ -196,16 +198,27 @@ def test_other_models_per_device_agree_to_float_rounding_only(trained):
                                    equal_nan=True, err_msg=leaf)
 
 
+LATE_S = 40  # past the 30 s that gloo's set-up waits for a peer
+
+
 @pytest.mark.slow
 def test_two_processes_train_the_seeds_one_process_trains(ppo_in_blocks, tmp_path):
     """Two processes on the loopback address (gloo collectives), 2 devices each, train 4 PPO
     seeds in blocks of 1 through the sweeps' `train_agent`: process 0 ends with every seed,
-    each process saving its own progress, bit for bit what one process on 4 devices trains."""
+    each process saving its own progress, bit for bit what one process on 4 devices trains.
+    Process 1 starts `LATE_S` late, as one that compiles what process 0 loads from the cache
+    does (a CI run failed so), and `sharding.meet` holds process 0 at the gather."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    processes = [run_python(TWO_PROCESSES, i, port, tmp_path) for i in (0, 1)]
-    outputs = [finish(p) for p in processes]
+    processes = [run_python(TWO_PROCESSES, i, port, tmp_path, LATE_S) for i in (0, 1)]
+    try:
+        outputs = [p.communicate(timeout=1200)[0] for p in processes]
+    finally:
+        for p in processes:
+            p.kill()  # no-op once it has exited
+    for i, (p, output) in enumerate(zip(processes, outputs)):
+        assert p.returncode == 0, f"process {i}:\n{output[-3000:]}"
     assert "devices: 2 cpu device(s) x 2 host process(es), in blocks of 1 model(s)" in outputs[0]
     assert "[process 1/2]" in outputs[1]
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [

@@ -11,6 +11,10 @@ crosses devices during training.
 * Several hosts (``jax.distributed``): `process_block` gives each process a contiguous block of
   the models, which it trains on its own devices as above; `gather_blocks` puts the blocks back
   together on every process (one all-gather at the end), where process 0 (`is_writer`) writes.
+  The processes train apart, so they reach the gather minutes apart (only process 0 writes
+  JAX's compilation cache, so the others compile what it loads); `meet` holds them at a
+  barrier of the coordination service first, whose timeout is ours (`MEET_TIMEOUT_S`), because
+  the collective's own set-up gives up after 30 s.
 
 Two placements, one host loop (`host_loop.run_training` sees only their ``mesh``, which its
 programs are compiled for, and `place`, `map`, `split`, `join`, `gather`, `shapes`):
@@ -40,6 +44,8 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 AXIS = "models"
 _default_devices = None  # the command line's --devices; None: every local device
 _default_block_size = None  # the command line's --block-size; None: `MeshPlacement`
+MEET_TIMEOUT_S = 6 * 3600  # a process that dies fails the barrier at once (its heartbeat stops)
+_meetings = 0  # every process meets in the same order, so the count names each barrier alike
 
 
 def set_default_devices(num_devices: int | None) -> None:
@@ -185,11 +191,25 @@ def block_of(tree, n: int):
     return jax.tree.map(lambda x: x[block], padded)
 
 
+def meet(name: str) -> None:
+    """Wait until every process of a `jax.distributed` group has come here (no-op alone), for
+    up to `MEET_TIMEOUT_S`: before a collective, which would give up after 30 s on a process
+    still training or compiling, and before decisions every process must take alike."""
+    global _meetings
+    if process_count() == 1:
+        return
+    from jax._src import distributed  # its client is JAX's own way to a barrier
+    _meetings += 1
+    distributed.global_state.client.wait_at_barrier(f"x8jax {_meetings}: {name}",
+                                                    timeout_in_ms=MEET_TIMEOUT_S * 1000)
+
+
 def gather_blocks(tree, n: int):
     """Every process's block of models (``tree`` is this process's), concatenated in process
     order on every process as numpy arrays, without the padding. One process: on the host."""
     if process_count() == 1:
         return unpad(jax.device_get(tree), n)
+    meet("gather the trained blocks")
     from jax.experimental import multihost_utils
     return unpad(multihost_utils.process_allgather(tree, tiled=True), n)
 
