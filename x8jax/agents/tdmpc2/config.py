@@ -132,9 +132,11 @@ class TDMPC2Config(PresetConfig):
         # plans with `small`'s sizes and one refit, each plan started at the prior's
         # deterministic sequence with std 0.2 (the paper's warm start and std 2 let the search
         # exploit the small model's errors), flying the weighted mean of the elites rather than
-        # a drawn one. 5 seeds: nominal 0.0381, hard 0.106, nominal fluctuation 0.020, about 50
-        # minutes with evaluation on one core of a 2-core CPU
-        # (docs/results/2026-12-24-tdmpc2-levers.md). Beyond the paper in every one of those
+        # a drawn one. The prior's std has a floor at the planner's min_std (log_std_min -3, the
+        # reference's -10): the prior that collects stops exploring without it under the
+        # action-variation penalty. 5 seeds: base nominal 0.0383, hard 0.124, AVP nominal
+        # 0.0526, hard 0.112, about 26 minutes each with evaluation on one core of a 2-core CPU
+        # (docs/results/2026-12-25-tdmpc2-avp.md). Beyond the paper in every one of those
         # settings.
         "fast": {"latent_dim": 64, "enc_dim": 64, "mlp_dim": 64, "num_q": 2, "num_samples": 128,
                  "num_elites": 16, "num_pi_trajs": 8, "iterations": 3,
@@ -143,7 +145,7 @@ class TDMPC2Config(PresetConfig):
                  "eval_action": "mean", "total_steps": 400_000, "seed_steps": 8_000,
                  "steps_per_iteration": 125, "buffer_size": 400_000, "batch_size": 128,
                  "obs_scaling": True, "num_envs": 8, "action_repeat": 2, "updates_per_step": 1,
-                 "td_steps": 5, "collect_with": "prior"},
+                 "td_steps": 5, "collect_with": "prior", "log_std_min": -3.0},
         # The experiments' quick sweep, sized by cost: the planner flies every step of up to 8
         # evaluation sets, so evaluation keeps this small planner. 10k steps are too few to
         # learn this task (docs/tdmpc2.md): pipeline figures only.
