@@ -1,0 +1,62 @@
+"""The published study (docs/results/paper-fast) against the code that made it.
+
+Its records must be what today's `run paper --preset fast` would resume from: each carries the
+config id that the current presets give its run, so a change to a preset that leaves the folder
+stale fails here until the runs it touches are trained again; beside each record stand the
+paper's own numbers, and `summary.csv` holds the same rows.
+"""
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from experiments import sweeps
+from experiments.controllers import run_setup
+from experiments.paper_values import paper_value
+
+FOLDER = Path(__file__).resolve().parents[1] / "docs" / "results" / "paper-fast"
+PRESET = "fast"
+
+
+@pytest.fixture(scope="module")
+def records() -> list:
+    with open(FOLDER / "summary.json") as f:
+        return json.load(f)
+
+
+def run_name(record: dict) -> tuple:
+    return record["controller"], record["variant"], record["train_scenario"]
+
+
+def test_every_record_carries_the_config_id_of_its_run_today(records):
+    runs = {(r.controller, r.variant, r.train_scenario): r for r in sweeps.expand("paper")}
+    assert records and {record["preset"] for record in records} == {PRESET}
+    published = {run_name(record): record["config_id"] for record in records}
+    for name, config_id in published.items():
+        assert name in runs, f"{name} is no run of the paper sweep"
+        assert "overrides" not in next(r for r in records if run_name(r) == name), name
+        _, _, setup = run_setup(runs[name], PRESET)
+        assert setup.fingerprint() == config_id, (
+            f"{name}: published with config {config_id}, today's {PRESET} preset gives "
+            f"{setup.fingerprint()}; train it again into {FOLDER}")
+    for record in records:  # one id per run, the evaluations of a run share it
+        assert record["config_id"] == published[run_name(record)]
+
+
+def test_each_record_stands_beside_the_papers_number_and_the_csv_holds_them(records):
+    with open(FOLDER / "summary.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(records)
+    keys = ("controller", "variant", "train_scenario", "scenario", "level", "refs")
+    by_key = {tuple(row[k] for k in keys): row for row in rows}
+    assert len(by_key) == len(rows), "two rows of summary.csv name the same evaluation"
+    for record in records:
+        row = by_key[tuple(record[k] for k in keys)]
+        assert float(row["rmse"]) == pytest.approx(record["rmse"], rel=1e-12)
+        paper = paper_value(record["controller"], record["variant"], record["scenario"],
+                            record["level"], record["refs"])
+        assert record.get("paper_rmse") == paper.get("paper_rmse"), tuple(record[k] for k in keys)
+        if paper.get("paper_rmse") is not None:
+            assert float(row["paper_rmse"]) == paper["paper_rmse"]
