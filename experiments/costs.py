@@ -45,12 +45,12 @@ MEASURED = {
     # else running: 851 s in all.
     ("cpu", "sac", "fast"): Cost(4_716, 45.0, 2.5,
                                  "run nominal --algos sac --preset fast, 5 seeds"),
-    # 2026-12-24, the fast preset of that day (the prior collects, 8 envs, 5-step targets, 1
-    # refit in evaluation), 2 CPU devices, nothing else running: 1,136 s of training, the
-    # first call at 106 s, 133 s per no-wind evaluation of 5 seeds.
-    ("cpu", "tdmpc2", "fast"): Cost(1_883, 110.0, 135.0,
-                                    "run nominal --algos tdmpc2 --variants avp --preset fast, "
-                                    "5 seeds"),
+    # 2026-12-25, 0.3.0 + the prior's std floor, 2 CPU devices, nothing else running (paper-fast
+    # part 4): 768 s of training at 2,805 env-steps/s, the first call at ~70 s, 67-81 s per
+    # no-wind evaluation of 5 seeds. On 2026-12-24 the same CPU took 1,136 s and 133 s: its
+    # speed moves by up to 1.5x between days.
+    ("cpu", "tdmpc2", "fast"): Cost(2_805, 70.0, 72.0,
+                                    "run paper --algos tdmpc2 --preset fast, 5 seeds"),
     ("cpu", "apg", "fast"): Cost(40_000, 320.0, 3.0,
                                  "docs/results/2026-12-22-differentiable.md, 5 seeds"),
     ("cpu", "lqr", "any"): Cost(None, 20.0, 0.1, "run nominal --algos lqr"),

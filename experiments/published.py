@@ -18,9 +18,12 @@ NO_WIND_OURS = {
     "SAC `fast` (ours), 5 seeds": ("2026-12-23-sac-fast.md", {
         "easy": (0.0327, 0.0071, None), "medium": (0.0634, 0.0495, None),
         "hard": (0.1096, 0.0751, None)}),
-    "TD-MPC2 `fast` (ours), 5 seeds": ("2026-12-24-tdmpc2-levers.md", {
-        "easy": (0.0211, 0.0166, 0), "medium": (0.0551, 0.0234, 0),
-        "hard": (0.1056, 0.0289, 0)}),
+    "TD-MPC2 `fast` (ours), 5 seeds": ("paper-fast/README.md", {
+        "easy": (0.0231, 0.0308, 0), "medium": (0.0562, 0.0328, 0),
+        "hard": (0.1400, 0.0352, 0)}),
+    "TD-MPC2 AVP `fast` (ours), 5 seeds": ("paper-fast/README.md", {
+        "easy": (0.0292, 0.0296, 0), "medium": (0.0625, 0.0303, 0),
+        "hard": (0.0982, 0.0310, 0)}),
     "LQR, gain-scheduled (ours)": ("2026-12-22-differentiable.md", {
         "easy": (0.0191, 0.00132, None), "medium": (0.0524, 0.01925, None),
         "hard": (0.1399, 0.00912, None)}),

@@ -107,7 +107,10 @@ def test_leaderboard_lists_the_paper_ours_and_scored_controllers(tmp_path):
     assert "`examples/my_controller.py:policy`" in text
     rows = [line.split(" | ") for line in text.splitlines() if line[:3].strip("| ").isdigit()]
     nominal = [float(cells[2]) for cells in rows]
-    assert len(rows) == 9 + 6 + 1 and nominal == sorted(nominal)  # paper, ours, scored
+    from experiments.paper_values import NO_WIND
+    from experiments.published import NO_WIND_OURS
+    assert len(rows) == len(NO_WIND) + len(NO_WIND_OURS) + 1  # paper, ours, scored
+    assert nominal == sorted(nominal)
     assert 0.05 in nominal
 
 

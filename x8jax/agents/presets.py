@@ -29,7 +29,11 @@ PRESETS = {
               "description": "the paper's budgets (750k steps) and 5 seeds"},
     # Ours: each agent's setting that reaches its quality fastest on a small machine (SAC's many
     # environments per update, docs/sac.md; TD-MPC2's, docs/tdmpc2.md; PPO's is the paper's).
-    "fast": {"seeds": 5, "key_sets": 4,
+    # TD-MPC2 plans at every decision, so each of its flights costs about 45 times PPO's (135 s
+    # against 3 s per wind setting and key set on 2 cores, experiments/costs.py); it flies 2 key
+    # sets per wind setting, the fewest that still measure their spread: 4 would add over an
+    # hour to the paper sweep.
+    "fast": {"seeds": 5, "key_sets": 4, "key_sets_per_controller": {"tdmpc2": 2},
              "description": "ours, not the paper's settings: each agent's fast setting"},
 }
 # The presets every trained algorithm's config must have, checked when it is registered: the
