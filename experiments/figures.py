@@ -53,10 +53,15 @@ def wind_bars(records: list, scenario: str, path: str, label: str = "",
         ax.set_title(f"{refs} references")
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel("avg RMSE [rad]")
-    axes[1].legend(fontsize=8)
-    fig.suptitle(f"{scenario}: avg RMSE by wind level (bars ours ± {error_label}; one seed: "
-                 f"± std over key sets; dashes paper){label}")
+    axes[0].legend(fontsize=8, loc="upper left", ncol=2)  # easy's bars leave its top free
+    fig.suptitle(title_lines(f"{scenario}: avg RMSE by wind level (bars ours ± {error_label}; "
+                             f"one seed: ± std over key sets; dashes paper)", label))
     return save(fig, path)
+
+
+def title_lines(title: str, label: str) -> str:
+    """``title`` with the preset's ``label`` on a line of its own, so neither is cut off."""
+    return f"{title}\n{label.strip()}" if label.strip() else title
 
 
 def trajectory(time_s, attitude, target, surfaces, path: str, title: str = "") -> None:
@@ -134,6 +139,6 @@ def robustness_bars(records: list, path: str, label: str = "") -> bool:
             ax.grid(axis="y", alpha=0.3)
         axes[row][0].set_ylabel("avg RMSE [rad]")
     axes[0][1].legend(fontsize=7, ncol=2)
-    fig.suptitle(f"robustness (ours, beyond the paper): bars ours ± SEM over seeds (one "
-                 f"seed: ± std over key sets), dashes the paper{label}")
+    fig.suptitle(title_lines("robustness (ours, beyond the paper): bars ours ± SEM over seeds "
+                             "(one seed: ± std over key sets), dashes the paper", label))
     return save(fig, path)
