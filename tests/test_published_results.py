@@ -3,7 +3,8 @@
 Its records must be what today's `run paper --preset fast` would resume from: each carries the
 config id that the current presets give its run, so a change to a preset that leaves the folder
 stale fails here until the runs it touches are trained again; beside each record stand the
-paper's own numbers, and `summary.csv` holds the same rows.
+paper's own numbers, `summary.csv` holds the same rows, every row of the paper's Tables 5-6
+and Figures 4-5 is there, and the README shows the report's no-wind table.
 """
 
 import csv
@@ -14,7 +15,8 @@ import pytest
 
 from experiments import sweeps
 from experiments.controllers import run_setup
-from experiments.paper_values import paper_value
+from experiments.paper_values import GUSTS, NO_WIND, TURBULENCE, WIND_VARIANT, paper_value
+from x8jax.sim.wind import LEVELS
 
 FOLDER = Path(__file__).resolve().parents[1] / "docs" / "results" / "paper-fast"
 PRESET = "fast"
@@ -60,3 +62,26 @@ def test_each_record_stands_beside_the_papers_number_and_the_csv_holds_them(reco
         assert record.get("paper_rmse") == paper.get("paper_rmse"), tuple(record[k] for k in keys)
         if paper.get("paper_rmse") is not None:
             assert float(row["paper_rmse"]) == paper["paper_rmse"]
+
+
+def test_the_readme_shows_the_reports_no_wind_table():
+    """The README's results table is the published report's Tables 5-6, line for line, so a
+    rerun that changes a number leaves the README wrong here until it is copied again."""
+    report = (FOLDER / "report.md").read_text()
+    table = report.split("### No wind (the paper's Tables 5 and 6, values x 1e-2)\n\n", 1)[1]
+    table = table.split("\n\n", 1)[0]
+    for controller, variant in NO_WIND:
+        assert f"| {controller} | {variant} |" in table, (controller, variant)
+    readme = (FOLDER.parents[2] / "README.md").read_text()
+    assert table in readme
+
+
+def test_every_row_of_the_papers_tables_and_wind_figures_is_published(records):
+    published = {(r["controller"], r["variant"], r["scenario"], r["level"], r["refs"])
+                 for r in records if r.get("paper_rmse") is not None}
+    wanted = {(c, v, "nominal", "off", refs) for (c, v), rows in NO_WIND.items() for refs in rows}
+    for scenario, table in (("turbulence", TURBULENCE), ("gusts", GUSTS)):
+        wanted |= {(c, WIND_VARIANT[c], scenario, level, refs)
+                   for c, by_refs in table.items() for refs in by_refs for level in LEVELS}
+    assert len(wanted) == 9 * 3 + 2 * 4 * 2 * 4  # Tables 5-6; Figures 4-5: 4 agents, 2 sets
+    assert sorted(wanted - published) == []
