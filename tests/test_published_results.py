@@ -85,3 +85,22 @@ def test_every_row_of_the_papers_tables_and_wind_figures_is_published(records):
                    for c, by_refs in table.items() for refs in by_refs for level in LEVELS}
     assert len(wanted) == 9 * 3 + 2 * 4 * 2 * 4  # Tables 5-6; Figures 4-5: 4 agents, 2 sets
     assert sorted(wanted - published) == []
+
+
+def test_the_leaderboards_rows_from_this_folder_are_its_records(records):
+    """`experiments.published` copies the TD-MPC2 rows from this folder: they must be its
+    numbers, to the digits shown."""
+    from experiments.published import NO_WIND_OURS
+    copied = {label: rows for label, (source, rows) in NO_WIND_OURS.items()
+              if source == "paper-fast/README.md"}
+    variants = {"TD-MPC2 `fast` (ours), 5 seeds": "base",
+                "TD-MPC2 AVP `fast` (ours), 5 seeds": "avp"}
+    assert sorted(copied) == sorted(variants)
+    for label, rows in copied.items():
+        for refs, (rmse, fluct, out_of_bounds) in rows.items():
+            record = next(r for r in records if (r["controller"], r["variant"], r["scenario"],
+                                                 r["refs"]) == ("tdmpc2", variants[label],
+                                                                "nominal", refs))
+            assert (rmse, fluct, out_of_bounds) == (round(record["rmse"], 4),
+                                                    round(record["fluct"], 4),
+                                                    record["n_out_of_bounds"]), (label, refs)

@@ -89,13 +89,16 @@ def run_python(script: str, *args) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
-def finish(process: subprocess.Popen, timeout: int = 1200) -> str:
+def finish(*processes: subprocess.Popen, timeout: int = 1200) -> list:
+    """Each process's output once all have ended; every one is killed if any fails or hangs."""
     try:
-        output, _ = process.communicate(timeout=timeout)
+        outputs = [p.communicate(timeout=timeout)[0] for p in processes]
     finally:
-        process.kill()  # no-op once it has exited
-    assert process.returncode == 0, output[-3000:]
-    return output
+        for p in processes:
+            p.kill()  # no-op once it has exited
+    for i, (p, output) in enumerate(zip(processes, outputs)):
+        assert p.returncode == 0, f"process {i}:\n{output[-3000:]}"
+    return outputs
 
 
 def load(path) -> dict:
@@ -211,14 +214,7 @@ def test_two_processes_train_the_seeds_one_process_trains(ppo_in_blocks, tmp_pat
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    processes = [run_python(TWO_PROCESSES, i, port, tmp_path, LATE_S) for i in (0, 1)]
-    try:
-        outputs = [p.communicate(timeout=1200)[0] for p in processes]
-    finally:
-        for p in processes:
-            p.kill()  # no-op once it has exited
-    for i, (p, output) in enumerate(zip(processes, outputs)):
-        assert p.returncode == 0, f"process {i}:\n{output[-3000:]}"
+    outputs = finish(*(run_python(TWO_PROCESSES, i, port, tmp_path, LATE_S) for i in (0, 1)))
     assert "devices: 2 cpu device(s) x 2 host process(es), in blocks of 1 model(s)" in outputs[0]
     assert "[process 1/2]" in outputs[1]
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [

@@ -29,10 +29,10 @@ PRESETS = {
               "description": "the paper's budgets (750k steps) and 5 seeds"},
     # Ours: each agent's setting that reaches its quality fastest on a small machine (SAC's many
     # environments per update, docs/sac.md; TD-MPC2's, docs/tdmpc2.md; PPO's is the paper's).
-    # TD-MPC2 plans at every decision, so each of its flights costs about 45 times PPO's (135 s
+    # TD-MPC2 plans at every decision, so each of its flights costs about 24 times PPO's (72 s
     # against 3 s per wind setting and key set on 2 cores, experiments/costs.py); it flies 2 key
-    # sets per wind setting, the fewest that still measure their spread: 4 would add over an
-    # hour to the paper sweep.
+    # sets per wind setting, the fewest that still measure their spread: 4 would add about 40
+    # minutes to the paper sweep (32 more flights of its two wind-mix runs).
     "fast": {"seeds": 5, "key_sets": 4, "key_sets_per_controller": {"tdmpc2": 2},
              "description": "ours, not the paper's settings: each agent's fast setting"},
 }

@@ -134,10 +134,10 @@ class TDMPC2Config(PresetConfig):
         # exploit the small model's errors), flying the weighted mean of the elites rather than
         # a drawn one. The prior's std has a floor at the planner's min_std (log_std_min -3, the
         # reference's -10): the prior that collects stops exploring without it under the
-        # action-variation penalty. 5 seeds: base nominal 0.0383, hard 0.124, AVP nominal
-        # 0.0526, hard 0.112, about 26 minutes each with evaluation on one core of a 2-core CPU
-        # (docs/results/2026-12-25-tdmpc2-avp.md). Beyond the paper in every one of those
-        # settings.
+        # action-variation penalty. 5 seeds on 2 CPU devices: base nominal 0.0397, hard 0.140,
+        # AVP nominal 0.0459, hard 0.0982, about 16 minutes each with evaluation on a 2-core CPU
+        # (docs/results/paper-fast/README.md; one device: docs/results/2026-12-25-tdmpc2-avp.md).
+        # Beyond the paper in every one of those settings.
         "fast": {"latent_dim": 64, "enc_dim": 64, "mlp_dim": 64, "num_q": 2, "num_samples": 128,
                  "num_elites": 16, "num_pi_trajs": 8, "iterations": 3,
                  "eval_num_samples": 128, "eval_num_elites": 16, "eval_num_pi_trajs": 8,
