@@ -321,3 +321,27 @@ def test_the_mirror_is_its_own_inverse_and_commutes_with_the_scaling():
                                           np.asarray(mirror_obs(obs)[0])) if a != b]
     assert negated == ["phi", "p", "r", "err_phi", "beta", "last_aileron", "int_err_phi"]
     np.testing.assert_array_equal(mirror_action(jnp.array([0.25, -0.75])), [-0.25, -0.75])
+
+
+def test_edge_targets_draw_that_fraction_in_the_hard_class_and_leave_fixed_targets():
+    params = make_params("nominal")
+    keys = jax.random.split(jax.random.PRNGKey(3), 400)
+    draw = lambda env, p: np.degrees(np.asarray(jax.vmap(
+        lambda k: env.draw_target(k, p, jnp.float32))(keys)))
+    edge = draw(AttitudeEnv(edge_targets=1.0), params)
+    assert (np.abs(edge) >= (45.0 - 1e-4, 25.0 - 1e-4)).all()
+    assert (np.abs(edge) <= (60.0 + 1e-4, 30.0 + 1e-4)).all()
+    assert (edge > 0).mean(axis=0).min() > 0.4 and (edge < 0).mean(axis=0).min() > 0.4
+    uniform = draw(AttitudeEnv(), params)  # the paper's U(range), bit for bit with 0.0
+    np.testing.assert_array_equal(draw(AttitudeEnv(edge_targets=0.0), params), uniform)
+    quarter = draw(AttitudeEnv(edge_targets=0.25), params)
+    replaced = (quarter != uniform).any(axis=1)
+    assert 0.18 < replaced.mean() < 0.32
+    assert (np.abs(quarter[replaced]) >= (45.0 - 1e-4, 25.0 - 1e-4)).all()
+    fixed = fixed_target(params, jnp.array([0.2, -0.1]))  # evaluation's targets stay
+    np.testing.assert_allclose(draw(AttitudeEnv(edge_targets=1.0), fixed),
+                               np.degrees(np.tile([0.2, -0.1], (400, 1))), rtol=1e-6)
+    _, state = AttitudeEnv(edge_targets=1.0).reset(keys[0], params)  # reset draws there
+    assert (np.abs(np.degrees(np.asarray(state.target))) >= (45.0 - 1e-4, 25.0 - 1e-4)).all()
+    with pytest.raises(ValueError, match="edge_targets must be a fraction in \\[0, 1\\], got 1.5"):
+        AttitudeEnv(edge_targets=1.5)

@@ -124,6 +124,16 @@ def test_registry_describes_the_built_in_controllers():
     assert registry.get("sac").train_params("base", base) is base
 
 
+def test_a_variant_setting_for_one_preset_applies_under_that_preset_only():
+    variant = registry.Variant(settings={"caps_lambda": 0.05}, preset_settings={"fast": {
+        "n_step": 5, "caps_lambda": 0.1}})
+    assert variant.settings_for("fast") == {"n_step": 5, "caps_lambda": 0.1}
+    assert variant.settings_for("paper") == {"caps_lambda": 0.05}
+    sac = registry.get("sac")  # AVP learns with 5-step targets under fast, base with fast's 20
+    assert (sac.config("fast", "avp").n_step, sac.config("fast", "base").n_step) == (5, 20)
+    assert sac.config("paper", "avp").n_step == 1 and sac.config("fast", "avp", n_step=3).n_step == 3
+
+
 def test_registry_errors_name_what_exists():
     with pytest.raises(ValueError, match="ppo"):
         registry.get("a2c")

@@ -454,6 +454,20 @@ def test_env_steps_count_frames_of_every_environment():
     assert [config.env_steps_after(i) for i in (0, 10, 20, 21, 30)] == [0, 400, 400, 440, 800]
 
 
+def test_edge_targets_put_the_training_episodes_targets_in_the_hard_class():
+    trainer = tdmpc2.make_trainer(TINY.replace(num_envs=4, edge_targets=1.0),
+                                  make_params("nominal"))
+    state, _ = trainer.init(jax.random.PRNGKey(0), ())
+    targets = np.degrees(np.asarray(state.env_state.target))
+    assert targets.shape == (4, 2) and (np.abs(targets) >= (45 - 1e-4, 25 - 1e-4)).all()
+    state, _ = tdmpc2.make_trainer(TINY.replace(num_envs=4), make_params("nominal")).init(
+        jax.random.PRNGKey(0), ())  # the paper's U(range): not all in the band
+    assert (np.abs(np.degrees(np.asarray(state.env_state.target))) < (45, 25)).any(axis=1).any()
+    with pytest.raises(ValueError, match="tdmpc2.edge_targets=-0.1 is out of range: must be "
+                                         "in \\[0, 1\\]"):
+        ALGORITHM.config("tiny", edge_targets=-0.1)
+
+
 def test_bad_settings_are_rejected_with_the_allowed_values():
     with pytest.raises(ValueError, match="preset 'huge'"):
         ALGORITHM.config("huge")

@@ -10,6 +10,17 @@ import numpy as np
 from x8jax.agents.ranges import check_ranges
 
 
+ADDED_LATER = "added_later"
+
+
+def added_later(default):
+    """A config field added after runs that did not use it were published: at ``default`` it
+    is left out of ``to_dict``, hence out of the sweeps' config ids (`Setup.fingerprint`), so
+    an option nobody sets leaves every earlier run's id, records and saved policy valid. Set
+    to anything else it is written as every field is, and makes a new run."""
+    return dataclasses.field(default=default, metadata={ADDED_LATER: True})
+
+
 class PresetConfig:
     """Mixin for frozen config dataclasses, optionally with a ``hyper`` field (the vmappable
     values).
@@ -56,9 +67,13 @@ class PresetConfig:
         """Raise ValueError on inconsistent settings (subclasses check their own)."""
 
     def to_dict(self) -> dict:
+        """Every field, but those added after published runs (`added_later`) at their
+        default, so that those runs keep their config ids; `from_dict` gives them back."""
         out = {}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
+            if f.metadata.get(ADDED_LATER) and value == f.default:
+                continue
             if f.name == "hyper":
                 value = {h.name: np.asarray(getattr(value, h.name)).tolist()
                          for h in dataclasses.fields(value)}

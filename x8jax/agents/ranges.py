@@ -72,6 +72,7 @@ RULES = (
     ("*.tau", Rule(low=0, high=1, low_open=True)),  # Polyak rates
     ("*.rho", Rule(low=0, high=1, low_open=True)),
     ("*.discount", Rule(low=0, high=1, low_open=True)),  # when a number, not a name
+    ("*.edge_targets", UNIT),  # a fraction of episodes, not a count of targets
     ("*.gae_lambda", UNIT),
     ("*.td_lambda", UNIT),
     ("*.clip_coef", POSITIVE),

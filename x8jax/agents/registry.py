@@ -54,11 +54,18 @@ ENTRY_POINT_GROUP = "x8jax.agents"
 @dataclasses.dataclass(frozen=True)
 class Variant:
     """How a variant changes an algorithm: config settings, and the training reward's clips
-    (c_phi, c_theta, c_delta) when it trains on another reward (None: unchanged)."""
+    (c_phi, c_theta, c_delta) when it trains on another reward (None: unchanged).
+    ``preset_settings`` (preset name -> settings) go over ``settings`` under that preset only:
+    where a preset of ours needs another setting for this variant (SAC's AVP under ``fast``)."""
 
     settings: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     reward_clips: tuple | None = None
     description: str = ""
+    preset_settings: Mapping[str, Mapping[str, Any]] = dataclasses.field(default_factory=dict)
+
+    def settings_for(self, preset: str) -> dict:
+        """The config settings of this variant under ``preset``."""
+        return {**self.settings, **self.preset_settings.get(preset, {})}
 
     def train_params(self, env_params: EnvParams) -> EnvParams:
         if self.reward_clips is None:
@@ -130,7 +137,7 @@ class Algorithm:
 
     def config(self, preset: str, variant: str = "base", **overrides):
         """The ``preset`` config with ``variant``'s settings, then ``overrides``, applied."""
-        return self.config_type.preset(preset, **{**self.variant(variant).settings,
+        return self.config_type.preset(preset, **{**self.variant(variant).settings_for(preset),
                                                   **overrides})
 
     def train_params(self, variant: str, env_params: EnvParams) -> EnvParams:

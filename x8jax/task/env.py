@@ -255,16 +255,27 @@ def sample_wind(key, dist: WindDistribution, dtype) -> WindConfig:
                       turbulence_heading=steady_wind_heading(steady))
 
 
+# |phi|, |theta| where the paper's hard reference class starts (45 and 25 deg): the start of the
+# band `AttitudeEnv.draw_target` draws its edge targets from.
+EDGE_LOW = (45.0 * DEG, 25.0 * DEG)
+
+
 class AttitudeEnv:
     """Track a constant (phi, theta) target with aileron and elevator; throttle holds 60 km/h."""
 
     obs_size = OBS_SIZE
     action_size = ACTION_SIZE
 
-    def __init__(self, auto_reset: str = "rows"):
+    def __init__(self, auto_reset: str = "rows", edge_targets: float = 0.0):
+        """``edge_targets`` (ours; 0, the paper's, by default): the fraction of episodes whose
+        target is drawn at the edge of the target range, in the paper's hard class
+        (`draw_target`)."""
         if auto_reset not in AUTO_RESETS:
             raise ValueError(f"unknown auto_reset {auto_reset!r}; choose one of {AUTO_RESETS}")
+        if not 0.0 <= edge_targets <= 1.0:
+            raise ValueError(f"edge_targets must be a fraction in [0, 1], got {edge_targets!r}")
         self.auto_reset = auto_reset
+        self.edge_targets = float(edge_targets)
 
     @property
     def default_params(self) -> EnvParams:
@@ -281,7 +292,7 @@ class AttitudeEnv:
         dtype = self.dtype()
         k_target, k_wind = jax.random.split(key)
         k_wind, k_turbulence = jax.random.split(k_wind)
-        target = jax.random.uniform(k_target, (2,), dtype, params.target_low, params.target_high)
+        target = self.draw_target(k_target, params, dtype)
         config = sample_wind(k_wind, params.wind, dtype)
         body = simulator.initial_body(params.initial_altitude, params.initial_airspeed, dtype)
         if turbulence is None:
@@ -296,6 +307,24 @@ class AttitudeEnv:
                          error_integral=zero2, airspeed_integral=jnp.zeros((), dtype),
                          airframe=airframe)
         return self.observe(state), state
+
+    def draw_target(self, key, params: EnvParams, dtype):
+        """The episode's target, U(target_low, target_high). With ``edge_targets`` > 0 that
+        fraction of episodes draws each angle's magnitude from `EDGE_LOW` (where the paper's
+        hard class starts) to the range's end instead, with a random sign, clipped to the
+        range; a fixed target (low == high, as evaluation flies) stays as it is."""
+        target = jax.random.uniform(key, (2,), dtype, params.target_low, params.target_high)
+        if self.edge_targets == 0.0:
+            return target
+        k_pick, k_magnitude, k_sign = jax.random.split(jax.random.fold_in(key, 1), 3)
+        end = jnp.maximum(jnp.abs(params.target_low), jnp.abs(params.target_high))
+        start = jnp.minimum(jnp.asarray(EDGE_LOW, dtype), end)
+        magnitude = jax.random.uniform(k_magnitude, (2,), dtype, start, end)
+        sign = jnp.where(jax.random.bernoulli(k_sign, 0.5, (2,)), 1.0, -1.0).astype(dtype)
+        edge = jnp.all(params.target_high > params.target_low) & (
+            jax.random.uniform(k_pick, (), dtype) < self.edge_targets)
+        edge_target = jnp.clip(sign * magnitude, params.target_low, params.target_high)
+        return jnp.where(edge, edge_target, target)
 
     def initial_turbulence(self, key, config: WindConfig, params: EnvParams):
         """The turbulence filter state an episode starts in (None: zero). A stationary start

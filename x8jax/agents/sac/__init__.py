@@ -10,6 +10,8 @@ twin Qs, the evaluated `POLICY`), `losses` (twin-Q, actor with CAPS, temperature
 (the state, the update steps, the environment step and the training loop).
 """
 
+import dataclasses
+
 from x8jax.agents import registry
 from x8jax.agents.sac.config import SACConfig, SACHyper
 from x8jax.agents.sac.losses import actor_loss, q_loss, temperature_loss
@@ -27,7 +29,14 @@ __all__ = ["AVP_CLIPS", "SACConfig", "SACHyper", "actor_loss", "q_loss", "temper
            "SACState", "env_step", "initial_state", "make_train", "make_trainer", "mirror_half",
            "n_step_transition"]
 
+VARIANTS = registry.paper_variants("caps_lambda", AVP_CLIPS)
+# Ours, `fast` only: AVP learns with 5-step targets, not fast's 20. Its reward charges every
+# action change, and 20 steps of the exploring actor's changes drown the one the target is
+# for: 5 seeds flew easy / medium / hard 0.0909 / 0.1170 / 0.1613 with 20 steps, 0.0526 /
+# 0.0821 / 0.2184 with 5 (docs/sac.md, "AVP").
+VARIANTS["avp"] = dataclasses.replace(VARIANTS["avp"], preset_settings={"fast": {"n_step": 5}})
+
 registry.register(registry.Algorithm(
     name="sac", config_type=SACConfig, make_trainer=make_trainer,
-    policy=policy_for, variants=registry.paper_variants("caps_lambda", AVP_CLIPS),
+    policy=policy_for, variants=VARIANTS,
     wind_variant="caps", description="SAC as the paper's CleanRL code ran it"))

@@ -69,7 +69,8 @@ class SACConfig(PresetConfig):
         # at the paper's SAC quality (5 seeds on two CPU devices: nominal 0.0481 +- 0.0019, the
         # paper's 0.0664; hard 0.1096 +- 0.0098 against 0.1115; 3-step targets gave 0.143).
         # The buffer holds the whole budget (749,120 steps), as the paper's 1M does, so it never
-        # wraps and trains the same bits; a quarter less to hold and to save.
+        # wraps and trains the same bits; a quarter less to hold and to save. The AVP variant
+        # learns with 5-step targets under fast (its registry variant, docs/sac.md "AVP").
         "fast": {"num_envs": 2, "updates_per_step": 2, "hidden": (32, 32), "batch_size": 64,
                  "critic_layer_norm": True, "n_step": 20, "mirror_augment": True,
                  "learning_starts": 5120, "steps_per_iteration": 500, "buffer_size": 750_000},

@@ -6,6 +6,8 @@ The whole loop (environment, on-device replay, planning, updates) runs inside co
 ``jax.jit(jax.vmap(make_train(config, env_params)))(keys)`` is the same as one program.
 """
 
+import dataclasses
+
 from x8jax.agents import registry
 from x8jax.agents.tdmpc2.config import TDMPC2Config
 from x8jax.agents.tdmpc2.planner import (evaluation_policy, plan, planner_policy,
@@ -19,9 +21,18 @@ __all__ = ["AVP_CLIPS", "TDMPC2Config", "evaluation_policy", "plan",
            "planner_policy", "prior_nominal_metrics", "prior_policy", "TrainState",
            "make_train", "make_trainer", "init_params", "model_functions"]
 
+VARIANTS = registry.paper_variants("caps_coef", AVP_CLIPS)
+# Ours, `fast` only: base trains a quarter of its episodes on targets in the paper's hard class.
+# Hard was a lottery over seeds, lost on one climbing steep-bank target; so trained, no seed
+# loses it (5 seeds: hard 0.140 -> 0.087, the paper's 0.091). AVP flew worse with it (easy
+# 0.029 -> 0.046), so it keeps the paper's uniform targets
+# (docs/results/2026-12-25-tdmpc2-hard-target.md).
+VARIANTS["base"] = dataclasses.replace(VARIANTS["base"],
+                                       preset_settings={"fast": {"edge_targets": 0.25}})
+
 registry.register(registry.Algorithm(
     name="tdmpc2", config_type=TDMPC2Config, make_trainer=make_trainer, policy=evaluation_policy,
-    variants=registry.paper_variants("caps_coef", AVP_CLIPS),
+    variants=VARIANTS,
     table_variants=("base", "avp"), wind_variant="avp",
     evaluation_extras=prior_nominal_metrics,
     description="TD-MPC2 with MPPI planning over its learned latent model"))

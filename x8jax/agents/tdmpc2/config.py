@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import numbers
 
-from x8jax.agents.config import PresetConfig, check_positive
+from x8jax.agents.config import PresetConfig, added_later, check_positive
 
 # Named discounts: "heuristic" is TD-MPC2's episode-length rule, which the paper's code applied
 # (0.995 for its 2000-step episodes); "table5" is the value the paper's Table 5 lists.
@@ -111,6 +111,9 @@ class TDMPC2Config(PresetConfig):
     action_repeat: int = 1  # frames each planned action is held; the model learns k-frame steps
     td_steps: int = 1  # n-step value targets (1: the reference's one-step target)
     collect_with: str = "planner"  # one of COLLECTORS: what acts while training
+    # The fraction of training episodes whose target lies at the edge of the range, in the
+    # paper's hard class (`AttitudeEnv.draw_target`); the rest are the paper's U(range).
+    edge_targets: float = added_later(0.0)
 
     PRESETS = {
         # The paper's Table 5 with the 5M model, as its code ran it: the defaults above

@@ -222,7 +222,7 @@ def make_trainer(config: TDMPC2Config, env_params: EnvParams) -> Trainer:
     No vmappable hyperparameters (``default_hyper`` is ``()``) and no untrained evaluation (the
     planner costs too much to fly inside training); ``policy_params`` is the whole model, which
     `evaluation_policy(config)` flies."""
-    env = AttitudeEnv()
+    env = AttitudeEnv(edge_targets=config.edge_targets)
     model = wm.model_functions(config)
     optimizers = make_optimizers(config)
     seed_iterations = config.seed_iterations
