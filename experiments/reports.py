@@ -9,7 +9,8 @@ from __future__ import annotations
 import csv
 import os
 
-from experiments.stats import across_seeds_section, with_intervals
+from experiments.paper_values import BEYOND_THE_PAPER
+from experiments.stats import BASELINE, across_seeds_section, with_intervals
 from experiments.tables import (no_wind_tables, overrides_note, records_table,
                                 robustness_tables, wind_table)
 
@@ -26,11 +27,32 @@ INTRO = ("Avg RMSE = (roll RMSE + pitch RMSE) / 2 [rad] over 25 episodes x 2000 
          "included).")
 
 
+def beyond_paper_section(records: list) -> str:
+    """The paper's layouts again for the controllers the paper did not fly (ours), each beside
+    the PID flown on the same settings; empty where the records have none."""
+    ours = [r for r in records if r["controller"] in BEYOND_THE_PAPER]
+    if not ours:
+        return ""
+    rows = ours + [r for r in records if r["controller"] == BASELINE]
+    tables = [no_wind_tables(rows, "No wind, ours beyond the paper (values x 1e-2)"),
+              wind_table(rows, "turbulence", "Turbulence, ours beyond the paper: avg RMSE, "
+                                             "ours / paper"),
+              wind_table(rows, "gusts", "Gusts, ours beyond the paper: avg RMSE, ours / paper")]
+    names = ", ".join(sorted({r["controller"] for r in ours}))
+    return "\n\n".join(
+        [f"## Ours, beyond the paper\n\nControllers the paper did not fly ({names}), on its "
+         f"protocol, beside the {BASELINE.upper()} on the same settings. Memory against gusts "
+         "and randomised airframes (also ours) are the robustness sweep's: docs/robustness.md."]
+        + [t for t in tables if t])
+
+
 def result_sections(records: list) -> list:
-    """The paper-layout tables that the records fill, then every record."""
-    sections = [overrides_note(records), no_wind_tables(records),
-                wind_table(records, "turbulence"), wind_table(records, "gusts"),
-                robustness_tables(records),
+    """The paper-layout tables of the paper's controllers, the same layouts for those beyond
+    the paper, then every record."""
+    paper = [r for r in records if r["controller"] not in BEYOND_THE_PAPER]
+    sections = [overrides_note(records), no_wind_tables(paper),
+                wind_table(paper, "turbulence"), wind_table(paper, "gusts"),
+                robustness_tables(records), beyond_paper_section(records),
                 "### Every record\n\n" + records_table(records)]
     return [s for s in sections if s]
 
@@ -57,7 +79,8 @@ _PRESET_DETAILS = {
              "converged, so compare trends, not values, with the paper.",
     "tiny": "budgets of seconds; the numbers mean nothing.",
     "fast": "each agent at its fast setting (SAC: many environments per update, smaller networks "
-            "and batches, LayerNorm critics, n-step targets, batches half mirrored left-right; "
+            "and batches, LayerNorm critics, n-step targets (20; AVP 5), batches half mirrored "
+            "left-right; "
             "TD-MPC2: see docs/tdmpc2.md; PPO: the paper's), the paper's 750k environment steps "
             "per seed where the setting keeps them (docs/sac.md).",
 }

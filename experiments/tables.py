@@ -100,14 +100,15 @@ def percent(value, sem=None):
     return f"{100 * value:.2f}" + ("" if sem is None else f" ± {100 * sem:.2f}")
 
 
-def no_wind_tables(records: list) -> str:
+def no_wind_tables(records: list,
+                   title: str = "No wind (the paper's Tables 5 and 6, values x 1e-2)") -> str:
     """Tables 5 and 6 of the paper (x 1e-2): nominal (mean of easy and medium) and hard."""
     records = [r for r in records if r["scenario"] == "nominal" and paper_trained_on(r)]
     pairs = sorted({(r["controller"], r["variant"]) for r in records
                     if r["scenario"] == "nominal"})
     if not pairs:
         return ""
-    lines = ["### No wind (the paper's Tables 5 and 6, values x 1e-2)", "",
+    lines = [f"### {title}", "",
              "| controller | variant | seeds | nominal RMSE | paper | hard RMSE | paper | "
              "nominal fluct | paper | hard fluct | paper |", "|" + "---|" * 11]
     for controller, variant in pairs:
@@ -128,14 +129,15 @@ def no_wind_tables(records: list) -> str:
     return "\n".join(lines)
 
 
-def wind_table(records: list, scenario: str) -> str:
+def wind_table(records: list, scenario: str, title: str | None = None) -> str:
     """Figure 4 (turbulence) or 5 (gusts) as numbers: avg RMSE per level, ours / paper."""
     rows = [r for r in records if r["scenario"] == scenario and paper_trained_on(r)]
     if not rows:
         return ""
     paper = {"turbulence": TURBULENCE, "gusts": GUSTS}[scenario]
     figure = {"turbulence": 4, "gusts": 5}[scenario]
-    lines = [f"### {scenario.capitalize()} (the paper's Figure {figure}): avg RMSE, ours / paper",
+    title = title or f"{scenario.capitalize()} (the paper's Figure {figure}): avg RMSE, ours / paper"
+    lines = [f"### {title}",
              "", "| controller | variant | refs | " + " | ".join(LEVELS) + " |",
              "|" + "---|" * (3 + len(LEVELS))]
     for controller, variant, refs in sorted({(r["controller"], r["variant"], r["refs"])

@@ -152,6 +152,26 @@ def test_config_presets_and_round_trip(config_type):
         config_type.preset("paper", epochs=3)
 
 
+def test_a_field_added_later_stays_out_of_the_dict_and_the_config_id_at_its_default():
+    import dataclasses
+    from x8jax.agents.config import PresetConfig, added_later
+
+    @dataclasses.dataclass(frozen=True)
+    class Before(PresetConfig):
+        width: int = 4
+
+    @dataclasses.dataclass(frozen=True)
+    class After(PresetConfig):
+        width: int = 4
+        option: float = added_later(0.0)
+
+    assert After().to_dict() == Before().to_dict() == {"width": 4}
+    assert After.from_dict(Before().to_dict()) == After()  # an earlier saved config loads
+    changed = After().replace(option=0.25)
+    assert changed.to_dict() == {"width": 4, "option": 0.25}
+    assert After.from_dict(changed.to_dict()) == changed
+
+
 def test_config_validation_names_the_bad_value():
     with pytest.raises(ValueError, match="num_minibatches = 7"):
         ppo.PPOConfig.preset("paper", num_minibatches=7)

@@ -134,13 +134,36 @@ def test_report_gives_iqm_and_probability_of_improvement_across_seeds(tmp_path):
     records = records_of("ppo", good) + records_of("sac", bad)
     section = across_seeds_section(records)
     iqm = scipy.stats.trim_mean(np.concatenate([good["easy"], good["medium"]]), 0.25)
-    assert f"| ppo/base (nominal) | 2 | 5 | {iqm:.4f} | [" in section
-    assert "| ppo/base (nominal) | sac/base (nominal) | 1.00 |" in section
+    assert "#### No wind" in section
+    assert f"| 1 | ppo/base (nominal) | 2 | 5 | {iqm:.3f} | [" in section  # no PID: raw RMSE
+    assert "| 1 | - | 1.00 |" in section and "| 2 | 0.00 | - |" in section  # P(row better)
     assert across_seeds_section(records) == section  # a fixed bootstrap seed
     write_report(records, str(tmp_path / "report.md"), "nominal", "tiny", [])
     report = (tmp_path / "report.md").read_text()
     assert "### Across seeds (rliable)" in report
     assert "training split over up to 1 cpu device(s) x 1 host process(es)" in report
+
+
+def test_across_seeds_normalises_by_the_pid_and_answers_for_the_model_based_run():
+    pytest.importorskip("rliable")
+    pid = {"easy": [0.02], "medium": [0.06]}
+    tdmpc2 = {"easy": [0.010, 0.011, 0.012, 0.010, 0.011], "medium": [0.03, 0.031, 0.032, 0.03, 0.03]}
+    ppo = {"easy": [0.04, 0.041, 0.042, 0.04, 0.04], "medium": [0.12, 0.121, 0.12, 0.12, 0.12]}
+    records = records_of("pid", pid) + records_of("tdmpc2", tdmpc2) + records_of("ppo", ppo)
+    section = across_seeds_section(records)
+    assert "| 1 | pid/base (nominal) | 2 | 1 | 1.000 | [1.000, 1.000] |" in section
+    # every tdmpc2 seed flies at about half the PID's RMSE on both settings
+    row = next(line for line in section.splitlines() if "| tdmpc2/base (nominal) |" in line)
+    assert 0.49 < float(row.split("|")[5]) < 0.56
+    assert ("- **tdmpc2/base (nominal)** against the best of the paper's other controllers, "
+            "pid/base (nominal): IQM " in section)
+    assert "better: its interval lies below; P(better) = 1.00." in section
+    slower = records_of("pid", pid) + records_of("tdmpc2", ppo) + records_of("ppo", tdmpc2)
+    assert "worse: its interval lies above; P(better) = 0.00." in across_seeds_section(slower)
+    # a controller beyond the paper is shown, but the paper's question leaves it out
+    lqr = across_seeds_section(records + records_of("lqr", {"easy": [0.001], "medium": [0.002]}))
+    assert "| lqr/base (nominal), ours beyond the paper | 2 | 1 |" in lqr
+    assert "controllers, pid/base (nominal): IQM" in lqr
 
 
 def test_tables_name_the_preset_and_the_settings_a_run_was_given_with_set(tmp_path):
@@ -200,3 +223,17 @@ def test_set_reaches_the_trained_config_and_its_fingerprint(tmp_path, monkeypatc
     assert float(changed.config.hyper.learning_rate) == 1e-3
     assert float(plain.config.hyper.learning_rate) != 1e-3
     assert plain.fingerprint() != changed.fingerprint() and plain_dir != changed_dir
+
+
+def test_controllers_beyond_the_paper_get_their_own_tables_beside_the_pid():
+    from experiments.reports import result_sections
+    records = (records_of("pid", {"easy": [0.023], "medium": [0.062], "hard": [0.20]})
+               + records_of("lqr", {"easy": [0.019], "medium": [0.052], "hard": [0.14]}))
+    paper_table, *rest = [s for s in result_sections(records) if s.startswith("### No wind")]
+    assert "| pid |" in paper_table and "lqr" not in paper_table
+    beyond = next(s for s in result_sections(records) if s.startswith("## Ours, beyond the paper"))
+    assert "Controllers the paper did not fly (lqr)" in beyond
+    assert "| lqr (beyond the paper) | base | 1 | 3.55 | - | 14.00 |" in beyond
+    assert "| pid | base | 1 | 4.25 |" in beyond
+    assert not rest
+    assert not any("beyond the paper" in s for s in result_sections(records[:3]))

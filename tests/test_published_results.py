@@ -33,7 +33,8 @@ def run_name(record: dict) -> tuple:
 
 
 def test_every_record_carries_the_config_id_of_its_run_today(records):
-    runs = {(r.controller, r.variant, r.train_scenario): r for r in sweeps.expand("paper")}
+    algos = sorted({record["controller"] for record in records})  # the paper's and ours
+    runs = {(r.controller, r.variant, r.train_scenario): r for r in sweeps.expand("paper", algos)}
     assert records and {record["preset"] for record in records} == {PRESET}
     published = {run_name(record): record["config_id"] for record in records}
     for name, config_id in published.items():

@@ -132,6 +132,9 @@ def test_a_variant_setting_for_one_preset_applies_under_that_preset_only():
     sac = registry.get("sac")  # AVP learns with 5-step targets under fast, base with fast's 20
     assert (sac.config("fast", "avp").n_step, sac.config("fast", "base").n_step) == (5, 20)
     assert sac.config("paper", "avp").n_step == 1 and sac.config("fast", "avp", n_step=3).n_step == 3
+    tdmpc2 = registry.get("tdmpc2")  # base trains on edge targets under fast; AVP's id keeps
+    assert tdmpc2.config("fast", "base").to_dict()["edge_targets"] == 0.25
+    assert "edge_targets" not in tdmpc2.config("fast", "avp").to_dict()
 
 
 def test_registry_errors_name_what_exists():

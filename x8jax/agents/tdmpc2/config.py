@@ -137,8 +137,9 @@ class TDMPC2Config(PresetConfig):
         # exploit the small model's errors), flying the weighted mean of the elites rather than
         # a drawn one. The prior's std has a floor at the planner's min_std (log_std_min -3, the
         # reference's -10): the prior that collects stops exploring without it under the
-        # action-variation penalty. 5 seeds on 2 CPU devices: base nominal 0.0397, hard 0.140,
-        # AVP nominal 0.0459, hard 0.0982, about 16 minutes each with evaluation on a 2-core CPU
+        # action-variation penalty. The base variant adds edge targets (its registry setting
+        # for fast). 5 seeds on 2 CPU devices: base nominal 0.0400, hard 0.093, AVP nominal
+        # 0.0459, hard 0.0982, about 16 minutes each with evaluation on a 2-core CPU
         # (docs/results/paper-fast/README.md; one device: docs/results/2026-12-25-tdmpc2-avp.md).
         # Beyond the paper in every one of those settings.
         "fast": {"latent_dim": 64, "enc_dim": 64, "mlp_dim": 64, "num_q": 2, "num_samples": 128,
