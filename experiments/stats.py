@@ -44,6 +44,11 @@ def run_name(record: dict) -> str:
     return f"{record['controller']}/{record['variant']} ({record['train_scenario']})"
 
 
+def controller_of(name: str) -> str:
+    """The controller of a `run_name` (or of its config-id label)."""
+    return name.split("/", 1)[0]
+
+
 def baseline_rmse(records: list, controller: str = BASELINE) -> dict:
     """(scenario, level, refs) -> the RMSE of ``controller``'s one model there."""
     return {(r["scenario"], r["level"], r["refs"]): r["rmse"] for r in records
@@ -106,10 +111,10 @@ def model_based_verdict(matrices: dict, point: dict, interval: dict) -> str:
     from rliable import metrics
     lines = []
     for name, (settings, m) in matrices.items():
-        if name.split("/")[0] not in MODEL_BASED:
+        if controller_of(name) not in MODEL_BASED:
             continue
         others = [o for o, (s, _) in matrices.items() if s == settings
-                  and o.split("/")[0] not in MODEL_BASED + BEYOND_THE_PAPER]
+                  and controller_of(o) not in MODEL_BASED + BEYOND_THE_PAPER]
         if not others:
             continue
         best = min(others, key=lambda o: point[o][0])
@@ -139,7 +144,7 @@ def scenario_block(scenario: str, matrices: dict, reps: int, seed: int) -> list:
     for i, name in enumerate(names, 1):
         settings, m = matrices[name]
         low, high = interval[name][:, 0]
-        shown = (f"{name}, ours beyond the paper" if name.split("/")[0] in BEYOND_THE_PAPER
+        shown = (f"{name}, ours beyond the paper" if controller_of(name) in BEYOND_THE_PAPER
                  else name)
         lines.append(f"| {i} | {shown} | {len(settings)} | {m.shape[0]} | {point[name][0]:.3f} | "
                      f"[{low:.3f}, {high:.3f}] |")
