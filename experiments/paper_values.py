@@ -62,10 +62,25 @@ WIND_VARIANT = {"pid": "base", "ppo": "caps", "sac": "caps", "tdmpc2": "avp"}
 BEYOND_THE_PAPER = ("lqr", "mppi-oracle", "apg")
 
 
+def ours_variant(controller: str, variant: str) -> bool:
+    """Whether ``variant`` is one of ours (a memory variant, say): a variant the controller has
+    that the paper's tables do not list. Names the registry does not know (the paper's own
+    wind checkpoints, "turbulence" and "gusts") are not ours."""
+    from x8jax.agents import registry  # JAX only once a record is read
+    try:
+        entry = registry.get(controller)
+    except ValueError:
+        return False
+    return variant in entry.variants and variant not in entry.paper_table_variants
+
+
 def paper_trained_on(record: dict) -> bool:
-    """Whether a record's controller was trained as the paper trained it for the record's
-    setting (no wind: on no wind; wind: on that wind's mix; designed controllers: always), so
-    that it belongs in the paper's layouts; the robustness sweep trains otherwise too."""
+    """Whether a record's controller was built and trained as the paper did for the record's
+    setting (not a variant of ours; no wind: trained on no wind; wind: on that wind's mix;
+    designed controllers: always), so that it belongs in the paper's layouts; the robustness
+    sweep trains memory variants and on other scenarios too."""
+    if ours_variant(record["controller"], record.get("variant", "base")):
+        return False
     train = record.get("train_scenario", "nominal")
     if record["scenario"] == "nominal":
         return train == "nominal"

@@ -28,31 +28,37 @@ INTRO = ("Avg RMSE = (roll RMSE + pitch RMSE) / 2 [rad] over 25 episodes x 2000 
 
 
 def beyond_paper_section(records: list) -> str:
-    """The paper's layouts again for the controllers the paper did not fly (ours), each beside
-    the PID flown on the same settings; empty where the records have none."""
+    """Ours beyond the paper, under one heading: the paper's layouts again for the controllers
+    the paper did not fly, each beside the PID flown on the same settings, then the robustness
+    sweep's runs (memory variants, airframe randomisation); empty where the records have none."""
     ours = [r for r in records if r["controller"] in BEYOND_THE_PAPER]
-    if not ours:
-        return ""
-    rows = ours + [r for r in records if r["controller"] == BASELINE]
+    rows = ours + [r for r in records if r["controller"] == BASELINE] if ours else []
     tables = [no_wind_tables(rows, "No wind, ours beyond the paper (values x 1e-2)"),
               wind_table(rows, "turbulence", "Turbulence, ours beyond the paper: avg RMSE, "
                                              "ours / paper"),
-              wind_table(rows, "gusts", "Gusts, ours beyond the paper: avg RMSE, ours / paper")]
+              wind_table(rows, "gusts", "Gusts, ours beyond the paper: avg RMSE, ours / paper"),
+              robustness_tables(records)]
+    tables = [t for t in tables if t]
+    if not tables:
+        return ""
     names = ", ".join(sorted({r["controller"] for r in ours}))
-    return "\n\n".join(
-        [f"## Ours, beyond the paper\n\nControllers the paper did not fly ({names}), on its "
-         f"protocol, beside the {BASELINE.upper()} on the same settings. Memory against gusts "
-         "and randomised airframes (also ours) are the robustness sweep's: docs/robustness.md."]
-        + [t for t in tables if t])
+    lead = ["## Ours, beyond the paper"]
+    if ours:
+        lead.append(f"Controllers the paper did not fly ({names}), on its protocol, beside the "
+                    f"{BASELINE.upper()} on the same settings.")
+    if tables[-1].startswith("### Robustness"):
+        lead.append("Memory against gusts and randomised airframes: the robustness sweep "
+                    "(docs/robustness.md).")
+    return "\n\n".join([lead[0], " ".join(lead[1:])] + tables)
 
 
 def result_sections(records: list) -> list:
     """The paper-layout tables of the paper's controllers, the same layouts for those beyond
-    the paper, then every record."""
+    the paper with the robustness sweep's runs, then every record."""
     paper = [r for r in records if r["controller"] not in BEYOND_THE_PAPER]
     sections = [overrides_note(records), no_wind_tables(paper),
                 wind_table(paper, "turbulence"), wind_table(paper, "gusts"),
-                robustness_tables(records), beyond_paper_section(records),
+                beyond_paper_section(records),
                 "### Every record\n\n" + records_table(records)]
     return [s for s in sections if s]
 

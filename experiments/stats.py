@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.stats
 
-from experiments.paper_values import BEYOND_THE_PAPER
+from experiments.paper_values import BEYOND_THE_PAPER, paper_trained_on
 
 
 def bootstrap_interval(values, n_resamples: int = 10000, seed: int = 0):
@@ -47,6 +47,22 @@ def run_name(record: dict) -> str:
 def controller_of(name: str) -> str:
     """The controller of a `run_name` (or of its config-id label)."""
     return name.split("/", 1)[0]
+
+
+def ours_runs(records: list) -> dict:
+    """Per scenario, the `run_name`s flown there otherwise than the paper flew: controllers
+    beyond the paper, variants of ours and trainings on another scenario (the robustness
+    sweep's)."""
+    ours = {}
+    for r in records:
+        if r["controller"] in BEYOND_THE_PAPER or not paper_trained_on(r):
+            ours.setdefault(r["scenario"], set()).add(run_name(r))
+    return ours
+
+
+def is_ours(label: str, ours: set) -> bool:
+    """Whether a matrix label (a `run_name`, with " [config id]" where it has two) is ours."""
+    return label.split(" [", 1)[0] in ours
 
 
 def baseline_rmse(records: list, controller: str = BASELINE) -> dict:
@@ -103,18 +119,18 @@ def interval_estimates(matrices: dict, reps: int, seed: int) -> tuple:
         np.random.set_state(saved)
 
 
-def model_based_verdict(matrices: dict, point: dict, interval: dict) -> str:
-    """One line per model-based run of a scenario: its IQM against the best run's of the
-    paper's other controllers (ours beyond the paper left out: the paper's question is
-    model-based against model-free RL and the PID) flown on the same settings, whether their
-    intervals overlap, and P(better)."""
+def model_based_verdict(matrices: dict, point: dict, interval: dict, ours: set) -> str:
+    """One line per model-based run of a scenario flown as the paper flew it: its IQM against
+    the best run's of the paper's other controllers (the runs in ``ours`` left out: the paper's
+    question is its model-based against its model-free RL and the PID) flown on the same
+    settings, whether their intervals overlap, and P(better)."""
     from rliable import metrics
     lines = []
     for name, (settings, m) in matrices.items():
-        if controller_of(name) not in MODEL_BASED:
+        if controller_of(name) not in MODEL_BASED or is_ours(name, ours):
             continue
         others = [o for o, (s, _) in matrices.items() if s == settings
-                  and controller_of(o) not in MODEL_BASED + BEYOND_THE_PAPER]
+                  and controller_of(o) not in MODEL_BASED and not is_ours(o, ours)]
         if not others:
             continue
         best = min(others, key=lambda o: point[o][0])
@@ -134,8 +150,10 @@ def model_based_verdict(matrices: dict, point: dict, interval: dict) -> str:
     return "\n".join(lines)
 
 
-def scenario_block(scenario: str, matrices: dict, reps: int, seed: int) -> list:
-    """One scenario's IQM table, its P(A better than B) matrix and the model-based verdict."""
+def scenario_block(scenario: str, matrices: dict, reps: int, seed: int,
+                   ours: set = frozenset()) -> list:
+    """One scenario's IQM table (the runs in ``ours`` labelled so), its P(A better than B)
+    matrix and the model-based verdict."""
     from rliable import metrics
     point, interval = interval_estimates(matrices, reps, seed)
     names = list(matrices)
@@ -144,8 +162,7 @@ def scenario_block(scenario: str, matrices: dict, reps: int, seed: int) -> list:
     for i, name in enumerate(names, 1):
         settings, m = matrices[name]
         low, high = interval[name][:, 0]
-        shown = (f"{name}, ours beyond the paper" if controller_of(name) in BEYOND_THE_PAPER
-                 else name)
+        shown = f"{name}, ours beyond the paper" if is_ours(name, ours) else name
         lines.append(f"| {i} | {shown} | {len(settings)} | {m.shape[0]} | {point[name][0]:.3f} | "
                      f"[{low:.3f}, {high:.3f}] |")
     if len(names) > 1:
@@ -161,7 +178,7 @@ def scenario_block(scenario: str, matrices: dict, reps: int, seed: int) -> list:
                 else:  # RMSE: lower is better, so improvement compares negated scores
                     cells.append(f"{metrics.probability_of_improvement(-matrices[a][1], -matrices[b][1]):.2f}")
             lines.append(f"| {i} | " + " | ".join(cells) + " |")
-    verdict = model_based_verdict(matrices, point, interval)
+    verdict = model_based_verdict(matrices, point, interval, ours)
     return lines + (["", verdict] if verdict else [])
 
 
@@ -187,6 +204,7 @@ def across_seeds_section(records: list, reps: int = 2000, seed: int = 0) -> str:
              "(the PID) has no spread over seeds, so its interval is its value. P(A better than "
              "B): the probability that a seed of A flies a setting with a lower RMSE than a "
              f"seed of B, averaged over the settings. Model-based: {', '.join(MODEL_BASED)}."]
+    ours = ours_runs(records)
     for scenario, matrices in by_scenario.items():
-        lines += [""] + scenario_block(scenario, matrices, reps, seed)
+        lines += [""] + scenario_block(scenario, matrices, reps, seed, ours.get(scenario, set()))
     return "\n".join(lines)

@@ -164,6 +164,12 @@ def test_across_seeds_normalises_by_the_pid_and_answers_for_the_model_based_run(
     lqr = across_seeds_section(records + records_of("lqr", {"easy": [0.001], "medium": [0.002]}))
     assert "| lqr/base (nominal), ours beyond the paper | 2 | 1 |" in lqr
     assert "controllers, pid/base (nominal): IQM" in lqr
+    # so is a variant of ours (a memory policy), even where it flies best
+    gru = [{**r, "variant": "gru-caps"} for r in records_of("ppo", {"easy": [0.005] * 5,
+                                                                     "medium": [0.01] * 5})]
+    memory = across_seeds_section(records + gru)
+    assert "| ppo/gru-caps (nominal), ours beyond the paper | 2 | 5 |" in memory
+    assert "controllers, pid/base (nominal): IQM" in memory
 
 
 def test_tables_name_the_preset_and_the_settings_a_run_was_given_with_set(tmp_path):
@@ -237,3 +243,17 @@ def test_controllers_beyond_the_paper_get_their_own_tables_beside_the_pid():
     assert "| pid | base | 1 | 4.25 |" in beyond
     assert not rest
     assert not any("beyond the paper" in s for s in result_sections(records[:3]))
+
+
+def test_the_robustness_sweeps_runs_join_ours_beyond_the_paper():
+    from experiments.reports import result_sections
+    pid = records_of("pid", {"easy": [0.023], "medium": [0.062], "hard": [0.20]})
+    gru = [{**r, "variant": "gru-caps", "train_scenario": "airframe_mix", "config_id": "gru"}
+           for r in records_of("ppo", {"easy": [0.03] * 5, "medium": [0.07] * 5})]
+    flown = [{**r, "scenario": "airframes", "level": "moderate"} for r in gru + pid[:2]]
+    sections = result_sections(pid + gru + flown)
+    paper_table = next(s for s in sections if s.startswith("### No wind"))
+    assert "gru-caps" not in paper_table
+    beyond = next(s for s in sections if s.startswith("## Ours, beyond the paper"))
+    assert "robustness sweep" in beyond and "Controllers the paper did not fly" not in beyond
+    assert "| ppo | gru-caps | airframe_mix | 5 | 0.030 | 0.070 | - |" in beyond

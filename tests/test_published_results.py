@@ -1,8 +1,9 @@
 """The published study (docs/results/paper-fast) against the code that made it.
 
-Its records must be what today's `run paper --preset fast` would resume from: each carries the
-config id that the current presets give its run, so a change to a preset that leaves the folder
-stale fails here until the runs it touches are trained again; beside each record stand the
+Its records must be what today's `run paper --preset fast` (and `run robustness`, ours, into the
+same folder) would resume from: each carries the config id that the current presets give its
+run, so a change to a preset that leaves the folder stale fails here until the runs it touches
+are trained again; beside each record stand the
 paper's own numbers, `summary.csv` holds the same rows, every row of the paper's Tables 5-6
 and Figures 4-5 is there, and the README shows the report's no-wind table.
 """
@@ -34,11 +35,12 @@ def run_name(record: dict) -> tuple:
 
 def test_every_record_carries_the_config_id_of_its_run_today(records):
     algos = sorted({record["controller"] for record in records})  # the paper's and ours
-    runs = {(r.controller, r.variant, r.train_scenario): r for r in sweeps.expand("paper", algos)}
+    runs = {(r.controller, r.variant, r.train_scenario): r
+            for r in sweeps.expand("paper", algos) + sweeps.expand("robustness")}
     assert records and {record["preset"] for record in records} == {PRESET}
     published = {run_name(record): record["config_id"] for record in records}
     for name, config_id in published.items():
-        assert name in runs, f"{name} is no run of the paper sweep"
+        assert name in runs, f"{name} is no run of the paper or robustness sweep"
         assert "overrides" not in next(r for r in records if run_name(r) == name), name
         _, _, setup = run_setup(runs[name], PRESET)
         assert setup.fingerprint() == config_id, (

@@ -28,10 +28,10 @@ RECORDS = [record("caps", "nominal", "nominal", "off", "easy", 0.031),
 
 
 def test_paper_layouts_keep_only_the_papers_training():
-    assert [paper_trained_on(r) for r in RECORDS] == [True, False, True, True, False, False,
+    assert [paper_trained_on(r) for r in RECORDS] == [True, False, True, False, False, False,
                                                       False, False, True, False]
-    gusts = wind_table(RECORDS, "gusts")  # the gust-trained GRU flies the paper's protocol too
-    assert "0.2100" in gusts and "0.1800" in gusts and "0.2500" not in gusts
+    gusts = wind_table(RECORDS, "gusts")  # a memory variant is ours, trained on the mix or not
+    assert "0.2100" in gusts and "0.1800" not in gusts and "0.2500" not in gusts
     no_wind = no_wind_tables(RECORDS)
     assert "15.00 ± 0.10" in no_wind and "17.00" not in no_wind
     pid = {**record("caps", "nominal", "gusts", "light", "easy", 0.03, seeds=False),
