@@ -69,7 +69,12 @@ def main(argv=None) -> int:
     add_import(run)
     run.add_argument("--variants", default=None, help="comma list, e.g. base,caps,avp")
     run.add_argument("--dry-run", action="store_true",
-                     help="list the runs with their estimated memory and stop")
+                     help="list the runs with their config ids, estimated memory and the "
+                          "stale records --out holds of them, and stop")
+    run.add_argument("--replace-stale", action="store_true",
+                     help="remove the records and run directory a run left under an older "
+                          "config id (a changed preset or code) and train it again; without "
+                          "it they stay beside the new ones")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="settings",
                      help="override a field of the trained algorithms' preset configs "
                           "(repeatable; ALGO.KEY=VALUE for one algorithm), e.g. "
@@ -214,21 +219,36 @@ def main(argv=None) -> int:
             from experiments.metric_logs import check_log
             check_log(args.log[0])
         if args.dry_run:
-            from experiments.controllers import run_setup
-            footprints = safety.run_footprints(runs, args.preset, args.seeds, overrides)
-            for r in runs:
-                changed = "".join(f", {key}={value!r}"
-                                  for key, value in overrides.get(r.controller, {}).items())
-                config_id = run_setup(r, args.preset, args.seeds, overrides)[2].fingerprint()
-                print(f"{r.controller}/{r.variant} trained on {r.train_scenario}{changed} "
-                      f"[config {config_id}]: "
-                      + ", ".join(f"{e.scenario}/{e.level}/{e.refs}" for e in r.evaluations)
-                      + (memory_text(*footprints[r]) if r in footprints else ""))
+            dry_run(args, runs, overrides)
             return 0
         return train_sweep(args, runs, overrides, argv)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+
+
+def dry_run(args, runs, overrides: dict) -> None:
+    """A line per run: its config id, evaluations, memory and the stale records of it that
+    ``--out`` holds."""
+    from experiments.controllers import run_setup
+    from experiments.runner import load_records, stale_records, stale_text
+    footprints = safety.run_footprints(runs, args.preset, args.seeds, overrides)
+    records = load_records(os.path.join(args.out or f"results/{args.sweep}", "summary.json"))
+    for r in runs:
+        changes = overrides.get(r.controller, {})
+        changed = "".join(f", {key}={value!r}" for key, value in changes.items())
+        _, n_seeds, setup = run_setup(r, args.preset, args.seeds, overrides)
+        config_id = setup.fingerprint()
+        stale = stale_records(records, {
+            "controller": r.controller, "variant": r.variant, "train_scenario": r.train_scenario,
+            "preset": args.preset, "n_seeds_requested": n_seeds,
+            "overrides": changes or None, "config_id": config_id})
+        print(f"{r.controller}/{r.variant} trained on {r.train_scenario}{changed} "
+              f"[config {config_id}]: "
+              + ", ".join(f"{e.scenario}/{e.level}/{e.refs}" for e in r.evaluations)
+              + (memory_text(*footprints[r]) if r in footprints else "")
+              + (f"; {stale_text(stale)} in --out (--replace-stale removes them)"
+                 if stale else ""))
 
 
 def memory_text(models: int, fp) -> str:
@@ -261,7 +281,7 @@ def train_sweep(args, runs, overrides: dict, argv) -> int:
             with stop_on_signals():
                 run_sweep(args.sweep, out, args.preset, args.seeds, csv_list(args.algos),
                           csv_list(args.variants), key_sets=args.key_sets, overrides=overrides,
-                          metric_log=metric_log)
+                          metric_log=metric_log, replace_stale=args.replace_stale)
         except Interrupted as stop:
             print(f"{stop}; kept:\n" + "".join(f"  {line}\n" for line in stop.kept)
                   + f"resume with the same command:\n  {command}", file=sys.stderr, flush=True)

@@ -265,7 +265,7 @@ def run_paper_agents(models=None, out_dir: str = DEFAULT_OUT, key_sets: int = 4,
             log(f"  [{finished}/{total}] {run.controller}/{run.variant} {e.scenario} {e.level} "
                 f"{e.refs} {'replay' if k == REPLAY else f'key set {k}'}: rmse {metrics['rmse']:.4f} (paper {fmt(paper)}) "
                 f"({time.time() - t0:.1f} s, {time.time() - start:.0f} s elapsed)")
-        save_trajectories(out_dir, run, policy, params, 0)
+        save_trajectories(out_dir, run, "paper-checkpoints", policy, params, 0)
         write_outputs(out_dir, summarize(evaluations))
     records = summarize(evaluations)
     save_records(out_dir, records, SUMMARY_CSV_KEYS)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 
 import jax
@@ -24,7 +25,7 @@ from experiments.paper_values import paper_trained_on, paper_value
 from experiments.sweeps import expand
 from experiments import figures
 from experiments.reports import CSV_KEYS, PRESET_LABELS, write_csv, write_markdown, write_report
-from experiments.tables import robustness_tables, set_text
+from experiments.tables import set_text
 from x8jax import evaluate_policy, make_params, targets_rad
 from x8jax.agents import sharding
 from x8jax.agents.interrupt import Interrupted, check_stop
@@ -37,6 +38,40 @@ RECORD_KEY = ("controller", "variant", "train_scenario", "preset", "config_id", 
 
 def record_key(record: dict) -> tuple:
     return tuple(record.get(k) for k in RECORD_KEY)
+
+
+# What one run's records share but its config id: a run whose preset, variant settings or code
+# changed keeps this key and gets another config id.
+RUN_KEY = ("controller", "variant", "train_scenario", "preset", "n_seeds_requested", "overrides")
+
+
+def stale_records(records: list, base: dict) -> list:
+    """The records of ``base``'s run (the same `RUN_KEY`) made under another config id: what a
+    change of its preset or code left in the folder."""
+    return [r for r in records if all(r.get(k) == base.get(k) for k in RUN_KEY)
+            and r.get("config_id") != base["config_id"]]
+
+
+def stale_text(stale: list) -> str:
+    ids = ", ".join(sorted({str(r.get("config_id")) for r in stale}))
+    return f"{len(stale)} stale record(s) of config {ids}"
+
+
+def drop_stale(out_dir: str, records: list, run, base: dict) -> list:
+    """``records`` without ``base``'s run's stale ones, written at once (a later merge with the
+    file would bring them back otherwise), with their run directories removed, so that the run
+    trains again (its trajectories name their config id, and are flown again anyway)."""
+    stale = stale_records(records, base)
+    if not stale:
+        return records
+    for config_id in {r["config_id"] for r in stale}:
+        shutil.rmtree(run_directory(out_dir, run, base["preset"], base["n_seeds_requested"],
+                                    config_id), ignore_errors=True)
+    gone = {record_key(r) for r in stale}
+    kept = [r for r in records if record_key(r) not in gone]
+    save_records(out_dir, kept)
+    log(f"  {run.controller}/{run.variant}: removed {stale_text(stale)} (--replace-stale)")
+    return kept
 
 
 def ensure_writable(out_dir: str) -> None:
@@ -137,21 +172,40 @@ def trajectory_settings(run) -> list:
     return list(chosen.values())
 
 
-def save_trajectories(out_dir, run, policy, params_batch, eval_key) -> None:
-    """Seed 0 flying the first target of each chosen setting, as .npz, then its figure."""
+def trajectory_name(run, evaluation) -> str:
+    """One file name per run and setting (two runs of a controller and variant trained on
+    different scenarios fly the same settings)."""
+    return (f"{run.controller}_{run.variant}_{run.train_scenario}-trained_{evaluation.scenario}_"
+            f"{evaluation.level}_{evaluation.refs}_0")
+
+
+def trajectories_to_fly(out_dir: str, run, config_id: str) -> list:
+    """The run's trajectory settings whose file is missing or was flown by another config."""
+    todo = []
+    for e in trajectory_settings(run):
+        path = os.path.join(out_dir, "trajectories", trajectory_name(run, e) + ".npz")
+        if not os.path.exists(path):
+            todo.append(e)
+            continue
+        with np.load(path) as data:
+            if "config_id" not in data or str(data["config_id"]) != config_id:
+                todo.append(e)
+    return todo
+
+
+def save_trajectories(out_dir, run, config_id, policy, params_batch, eval_key) -> None:
+    """Seed 0 flying the first target of each setting `trajectories_to_fly` names, as .npz
+    with the config id that flew it."""
     folder = os.path.join(out_dir, "trajectories")
     os.makedirs(folder, exist_ok=True)
     fly = make_first_seed_rollout(policy)
-    for e in trajectory_settings(run):
-        name = f"{run.controller}_{run.variant}_{e.scenario}_{e.level}_{e.refs}_0"
-        path = os.path.join(folder, name + ".npz")
-        if os.path.exists(path):
-            continue
+    for e in trajectories_to_fly(out_dir, run, config_id):
         traj = fly(params_batch, make_params(e.scenario, e.level),
                    jnp.asarray(targets_rad(e.refs)[:1]), jax.random.PRNGKey(eval_key))
         data = {k: np.asarray(getattr(traj, k)[0]) for k in ("attitude", "target", "surfaces")}
         data["time_s"] = 0.01 * np.arange(1, data["attitude"].shape[0] + 1)
-        np.savez(path, **data)
+        np.savez(os.path.join(folder, trajectory_name(run, e) + ".npz"), config_id=config_id,
+                 **data)
 
 
 # Appended to figure titles, so a figure seen on its own says how far to trust it.
@@ -242,12 +296,15 @@ def check_counts(seeds: int | None, key_sets: int | None) -> None:
 
 def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None = None,
               algos=None, variants=None, eval_key: int = 0, key_sets: int | None = None,
-              overrides: dict | None = None, metric_log=None) -> list:
+              overrides: dict | None = None, metric_log=None,
+              replace_stale: bool = False) -> list:
     """Run (or resume) ``sweep``; ``seeds`` None trains each controller on its preset count,
     ``key_sets`` None flies each wind setting with the preset's number of evaluation key sets;
     ``overrides`` maps a controller to config fields set over its preset (``--set``), recorded
     with its runs (and in their fingerprints, through the config); ``metric_log`` (an
-    `experiments.metric_logs.MetricLog`, ``--log``) gets every training's progress metrics."""
+    `experiments.metric_logs.MetricLog`, ``--log``) gets every training's progress metrics.
+    A run's records of an older config id (`stale_records`) are kept and named in the log,
+    or with ``replace_stale`` removed with their run directory before the run trains again."""
     check_counts(seeds, key_sets)
     runs = expand(sweep, algos, variants)
     writer = sharding.is_writer()  # in a jax.distributed group, process 0 writes the records
@@ -267,6 +324,13 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
                 "train_scenario": run.train_scenario, "preset": preset,
                 "config_id": config_id, "n_seeds_requested": n_seeds,
                 **({"overrides": changes} if changes else {})}
+        stale = stale_records(records, base)
+        if stale and replace_stale and writer:
+            records = drop_stale(out_dir, records, run, base)
+            done = {record_key(r) for r in records}
+        elif stale:
+            log(f"  {run.controller}/{run.variant}: {stale_text(stale)} kept beside today's "
+                f"config {config_id} (--replace-stale removes them)")
         n_keys = {e: key_sets_for(preset, controller, e.scenario, key_sets)
                   for e in run.evaluations}
         todo = [e for e in run.evaluations
@@ -274,6 +338,13 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
         if not todo:
             finished += len(run.evaluations)
             log(f"  {run.controller}/{run.variant}: all {len(run.evaluations)} done, skipped")
+            if writer and jax.process_count() == 1 and trajectories_to_fly(out_dir, run,
+                                                                            config_id):
+                policy, params_batch, _ = obtain(
+                    controller, setup, run.variant,
+                    run_directory(out_dir, run, preset, n_seeds, config_id), log)
+                save_trajectories(out_dir, run, config_id, policy, params_batch, eval_key)
+                log(f"  {run.controller}/{run.variant}: its trajectories flown again")
             continue
         finished += len(run.evaluations) - len(todo)
         try:
@@ -308,7 +379,7 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
                 f"steps/s, {time.time() - start:.0f} s elapsed)")
             check_stop(f"{len(records)} record(s) in {summary}")
         if writer:
-            save_trajectories(out_dir, run, policy, params_batch, eval_key)
+            save_trajectories(out_dir, run, config_id, policy, params_batch, eval_key)
             write_outputs(out_dir, records, sweep, preset)
     if writer:
         records = save_sweep_records(out_dir, records)
@@ -321,7 +392,6 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
 def write_outputs(out_dir: str, records: list, sweep: str, preset: str) -> list:
     """Figures, then report.md that shows them beside the tables."""
     written = write_figures(out_dir, records, preset)
-    sections = [robustness_tables(records)] if sweep == "robustness" else None
     write_report(records, os.path.join(out_dir, "report.md"), sweep, preset,
-                 [os.path.relpath(p, out_dir) for p in written], sections=sections)
+                 [os.path.relpath(p, out_dir) for p in written])
     return written

@@ -9,6 +9,7 @@ import sys
 import time
 
 import jax
+import numpy as np
 import pytest
 
 from experiments.__main__ import main
@@ -65,7 +66,7 @@ def test_run_pid_on_the_no_wind_sets_writes_summary_and_rerun_skips(tmp_path, ca
     assert "Tables 5 and 6" in (out_dir / "summary.md").read_text()
     csv_lines = (out_dir / "summary.csv").read_text().splitlines()
     assert len(csv_lines) == 4 and csv_lines[0].startswith("controller,variant")
-    png = out_dir / "figures" / "pid_base_nominal_off_hard_0.png"
+    png = out_dir / "figures" / "pid_base_nominal-trained_nominal_off_hard_0.png"
     assert png.stat().st_size > 10_000
     capsys.readouterr()
     assert main(args) == 0
@@ -73,6 +74,35 @@ def test_run_pid_on_the_no_wind_sets_writes_summary_and_rerun_skips(tmp_path, ca
     assert json.loads((out_dir / "summary.json").read_text()) == records
     assert main([*args, "--dry-run"]) == 0  # names the config id that the records carry
     assert f"pid/base trained on nominal [config {easy['config_id']}]:" in capsys.readouterr().out
+
+
+def test_records_of_an_older_config_are_named_kept_or_replaced_and_trajectories_follow(
+        tmp_path, capsys):
+    out_dir = tmp_path / "pid"
+    args = ["run", "nominal", "--algos", "pid", "--out", str(out_dir)]
+    assert main(args) == 0
+    today = json.loads((out_dir / "summary.json").read_text())
+    config_id = today[0]["config_id"]
+    old = [{**r, "config_id": "0123456789ab", "rmse": 1.0} for r in today]
+    (out_dir / "summary.json").write_text(json.dumps(old))  # as a preset change leaves them
+    old_run = out_dir / "runs" / "pid-base-nominal-quick-1seeds-0123456789ab"
+    old_run.mkdir(parents=True)
+    trajectory = out_dir / "trajectories" / "pid_base_nominal-trained_nominal_off_hard_0.npz"
+    trajectory.unlink()  # a missing trajectory is flown again, even where no record is due
+    capsys.readouterr()
+    assert main([*args, "--dry-run"]) == 0
+    assert "3 stale record(s) of config 0123456789ab in --out" in capsys.readouterr().out
+    assert main(args) == 0  # kept beside today's records
+    assert "3 stale record(s) of config 0123456789ab kept beside" in capsys.readouterr().out
+    assert len(json.loads((out_dir / "summary.json").read_text())) == 6
+    with np.load(trajectory) as data:
+        assert str(data["config_id"]) == config_id
+    assert main([*args, "--replace-stale"]) == 0
+    out = capsys.readouterr().out
+    assert "removed 3 stale record(s) of config 0123456789ab" in out and "skipped" in out
+    assert json.loads((out_dir / "summary.json").read_text()) == today
+    assert not old_run.exists()
+    assert "0123456789ab" not in (out_dir / "report.md").read_text()
 
 
 @pytest.mark.slow  # 19 evaluations of the whole protocol; the no-wind test above is the fast one
