@@ -108,15 +108,20 @@ def interval_estimates(matrices: dict, reps: int, seed: int) -> tuple:
     """rliable's IQM point estimates and stratified-bootstrap 95 % intervals per run."""
     from rliable import library, metrics
     # rliable 1.2 resamples with numpy's global generator (its random_state is not used for
-    # that): seed it for a reproducible report, and give the caller's state back
+    # that): seed it afresh for each run, so that a run's interval is the same whatever other
+    # runs the folder holds, and give the caller's state back
     saved = np.random.get_state()
-    np.random.seed(seed)
+    point, interval = {}, {}
     try:
-        return library.get_interval_estimates(
-            {name: m for name, (_, m) in matrices.items()},
-            lambda m: np.array([metrics.aggregate_iqm(m)]), reps=reps)
+        for name, (_, m) in matrices.items():
+            np.random.seed(seed)
+            p, i = library.get_interval_estimates(
+                {name: m}, lambda m: np.array([metrics.aggregate_iqm(m)]), reps=reps)
+            point.update(p)
+            interval.update(i)
     finally:
         np.random.set_state(saved)
+    return point, interval
 
 
 def model_based_verdict(matrices: dict, point: dict, interval: dict, ours: set) -> str:
@@ -157,12 +162,15 @@ def scenario_block(scenario: str, matrices: dict, reps: int, seed: int,
     from rliable import metrics
     point, interval = interval_estimates(matrices, reps, seed)
     names = list(matrices)
-    lines = [f"#### {SCENARIO_TITLES.get(scenario, scenario)}", "",
+    all_ours = all(is_ours(name, ours) for name in names)  # a scenario the paper did not fly
+    lines = [f"#### {SCENARIO_TITLES.get(scenario, scenario)}"
+             + (" (ours, beyond the paper)" if all_ours else ""), "",
              "| # | run | settings | seeds | IQM | 95 % CI |", "|---|---|---|---|---|---|"]
     for i, name in enumerate(names, 1):
         settings, m = matrices[name]
         low, high = interval[name][:, 0]
-        shown = f"{name}, ours beyond the paper" if is_ours(name, ours) else name
+        shown = (f"{name}, ours beyond the paper" if is_ours(name, ours) and not all_ours
+                 else name)
         lines.append(f"| {i} | {shown} | {len(settings)} | {m.shape[0]} | {point[name][0]:.3f} | "
                      f"[{low:.3f}, {high:.3f}] |")
     if len(names) > 1:

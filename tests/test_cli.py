@@ -138,6 +138,12 @@ def test_report_gives_iqm_and_probability_of_improvement_across_seeds(tmp_path):
     assert f"| 1 | ppo/base (nominal) | 2 | 5 | {iqm:.3f} | [" in section  # no PID: raw RMSE
     assert "| 1 | - | 1.00 |" in section and "| 2 | 0.00 | - |" in section  # P(row better)
     assert across_seeds_section(records) == section  # a fixed bootstrap seed
+    # a run's interval is the same whatever runs stand beside it
+    spread = {refs: list(0.05 + 0.1 * rng.random(5)) for refs in ("easy", "medium")}
+    alone = across_seeds_section(records_of("tdmpc2", spread))
+    beside = across_seeds_section(records + records_of("tdmpc2", spread))
+    row = next(line for line in alone.splitlines() if "| tdmpc2/base" in line)
+    assert row[5:] in beside
     write_report(records, str(tmp_path / "report.md"), "nominal", "tiny", [])
     report = (tmp_path / "report.md").read_text()
     assert "### Across seeds (rliable)" in report
@@ -170,6 +176,10 @@ def test_across_seeds_normalises_by_the_pid_and_answers_for_the_model_based_run(
     memory = across_seeds_section(records + gru)
     assert "| ppo/gru-caps (nominal), ours beyond the paper | 2 | 5 |" in memory
     assert "controllers, pid/base (nominal): IQM" in memory
+    airframes = [{**r, "scenario": "airframes"} for r in records_of("pid", pid) + gru]
+    ours = across_seeds_section(airframes)  # a scenario of ours: said once, in its title
+    assert "#### Perturbed airframes (ours, beyond the paper)" in ours
+    assert "| pid/base (nominal) | 2 | 1 |" in ours and "the paper's other" not in ours
 
 
 def test_tables_name_the_preset_and_the_settings_a_run_was_given_with_set(tmp_path):
