@@ -16,7 +16,8 @@ import pytest
 
 from experiments import sweeps
 from experiments.controllers import run_setup
-from experiments.paper_values import GUSTS, NO_WIND, TURBULENCE, WIND_VARIANT, paper_value
+from experiments.paper_values import (GUSTS, NO_WIND, TURBULENCE, WIND_VARIANT, paper_trained_on,
+                                      paper_value)
 from x8jax.sim.wind import LEVELS
 
 FOLDER = Path(__file__).resolve().parents[1] / "docs" / "results" / "paper-fast"
@@ -61,7 +62,7 @@ def test_each_record_stands_beside_the_papers_number_and_the_csv_holds_them(reco
         row = by_key[tuple(record[k] for k in keys)]
         assert float(row["rmse"]) == pytest.approx(record["rmse"], rel=1e-12)
         paper = paper_value(record["controller"], record["variant"], record["scenario"],
-                            record["level"], record["refs"])
+                            record["level"], record["refs"]) if paper_trained_on(record) else {}
         assert record.get("paper_rmse") == paper.get("paper_rmse"), tuple(record[k] for k in keys)
         if paper.get("paper_rmse") is not None:
             assert float(row["paper_rmse"]) == paper["paper_rmse"]
