@@ -338,11 +338,12 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
         if not todo:
             finished += len(run.evaluations)
             log(f"  {run.controller}/{run.variant}: all {len(run.evaluations)} done, skipped")
-            if writer and jax.process_count() == 1 and trajectories_to_fly(out_dir, run,
-                                                                            config_id):
-                policy, params_batch, _ = obtain(
-                    controller, setup, run.variant,
-                    run_directory(out_dir, run, preset, n_seeds, config_id), log)
+            run_dir = run_directory(out_dir, run, preset, n_seeds, config_id)
+            saved = not controller.trained or os.path.exists(
+                os.path.join(run_dir, "policy", "policy.json"))  # never train for a figure
+            if (writer and saved and jax.process_count() == 1
+                    and trajectories_to_fly(out_dir, run, config_id)):
+                policy, params_batch, _ = obtain(controller, setup, run.variant, run_dir, log)
                 save_trajectories(out_dir, run, config_id, policy, params_batch, eval_key)
                 log(f"  {run.controller}/{run.variant}: its trajectories flown again")
             continue

@@ -105,6 +105,23 @@ def test_records_of_an_older_config_are_named_kept_or_replaced_and_trajectories_
     assert "0123456789ab" not in (out_dir / "report.md").read_text()
 
 
+def test_a_done_run_without_its_saved_policy_is_not_trained_for_its_trajectories(
+        tmp_path, monkeypatch, capsys):
+    from experiments import runner, sweeps
+    from experiments.controllers import run_setup
+    run = sweeps.expand("nominal", ["ppo"], ["base"])[0]
+    controller, n_seeds, setup = run_setup(run, "tiny")
+    records = [{"controller": "ppo", "variant": "base", "train_scenario": "nominal",
+                "preset": "tiny", "config_id": setup.fingerprint(), "n_seeds_requested": n_seeds,
+                **vars(e), "n_key_sets": 1, "n_seeds": n_seeds, "rmse": 0.05, "rmse_sem": None,
+                "roll_rmse": 0.05, "pitch_rmse": 0.05, "fluct": 0.01, "fluct_sem": None,
+                "n_out_of_bounds": 0} for e in run.evaluations]  # runs/ was not copied with them
+    (tmp_path / "summary.json").write_text(json.dumps(records))
+    monkeypatch.setattr(runner, "obtain", lambda *args, **kwargs: pytest.fail("trained"))
+    runner.run_sweep("nominal", str(tmp_path), "tiny", algos=["ppo"], variants=["base"])
+    assert "all 3 done, skipped" in capsys.readouterr().out
+
+
 @pytest.mark.slow  # 19 evaluations of the whole protocol; the no-wind test above is the fast one
 def test_run_pid_evaluates_every_wind_setting_and_draws_the_bars(tmp_path):
     out_dir = tmp_path / "pid"
