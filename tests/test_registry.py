@@ -132,9 +132,12 @@ def test_a_variant_setting_for_one_preset_applies_under_that_preset_only():
     sac = registry.get("sac")  # AVP learns with 5-step targets under fast, base with fast's 20
     assert (sac.config("fast", "avp").n_step, sac.config("fast", "base").n_step) == (5, 20)
     assert sac.config("paper", "avp").n_step == 1 and sac.config("fast", "avp", n_step=3).n_step == 3
-    tdmpc2 = registry.get("tdmpc2")  # base trains on edge targets under fast; AVP's id keeps
-    assert tdmpc2.config("fast", "base").to_dict()["edge_targets"] == 0.25
-    assert "edge_targets" not in tdmpc2.config("fast", "avp").to_dict()
+    tdmpc2 = registry.get("tdmpc2")  # base: edge targets, 750k frames, a tighter planner
+    base, avp = tdmpc2.config("fast", "base"), tdmpc2.config("fast", "avp")
+    assert base.to_dict()["edge_targets"] == 0.25 and "edge_targets" not in avp.to_dict()
+    assert (base.total_steps, avp.total_steps) == (750_000, 400_000)  # AVP's config id keeps
+    assert (base.eval_max_std, avp.eval_max_std) == (0.05, 0.2)
+    assert tdmpc2.config("paper", "base").total_steps == 750_000
 
 
 def test_registry_errors_name_what_exists():
