@@ -19,8 +19,8 @@ NO_WIND_OURS = {
         "easy": (0.0327, 0.0071, None), "medium": (0.0634, 0.0495, None),
         "hard": (0.1096, 0.0751, None)}),
     "TD-MPC2 `fast` (ours), 5 seeds": ("paper-fast/README.md", {
-        "easy": (0.0230, 0.0144, 0), "medium": (0.0571, 0.0171, 0),
-        "hard": (0.0930, 0.0209, 0)}),
+        "easy": (0.0210, 0.0279, 0), "medium": (0.0539, 0.0247, 0),
+        "hard": (0.0837, 0.0275, 0)}),
     "TD-MPC2 AVP `fast` (ours), 5 seeds": ("paper-fast/README.md", {
         "easy": (0.0292, 0.0296, 0), "medium": (0.0625, 0.0303, 0),
         "hard": (0.0982, 0.0310, 0)}),
