@@ -19,18 +19,17 @@ import jax.numpy as jnp
 from experiments.paper_values import NO_WIND
 from x8jax import make_params, targets_rad
 from x8jax.task.evaluate import episode_metrics, rollout, summarize_episodes
-from x8jax.task.policies import PIDGains, Policy
+from x8jax.task.policies import PIDGains, Policy, pid_act
 from x8jax.task.scenarios import fixed_target
 
 GAINS = PIDGains()
 DT = 0.01
 
 
-def pid_law(error, integral, rate):
-    """Table 1's law, u = kp e + ki I - kd rate, saturated and scaled into [-1, 1]."""
-    k = jnp.stack([GAINS.roll, GAINS.pitch])
-    u = k[:, 0] * error + k[:, 1] * integral - k[:, 2] * rate
-    return jnp.clip(u, -GAINS.saturation, GAINS.saturation) / GAINS.saturation
+def pid_law(obs, error, integral, rate):
+    """Our PID (`pid_act`) flying ``obs`` with its error, integral and rate read otherwise."""
+    return pid_act(GAINS, (), obs.at[6:8].set(error).at[12:14].set(integral).at[3:5].set(rate),
+                   None)[0]
 
 
 def euler_rates(obs):
@@ -53,7 +52,7 @@ def reading(true_first_error=False, own_integral=False, rate=lambda obs: obs[3:5
         integral, first, held = state
         error = jnp.where(first & true_first_error, target - obs[0:2], obs[6:8])
         integral = integral + error * DT
-        u = pid_law(error, integral if own_integral else obs[12:14], rate(obs))
+        u = pid_law(obs, error, integral if own_integral else obs[12:14], rate(obs))
         return (held, (integral, jnp.array(False), u)) if late else (
             u, (integral, jnp.array(False), held))
     return Policy(init=init, act=act)
@@ -79,7 +78,7 @@ def fly(policy: Policy, params, refs: str) -> float:
 def main() -> None:
     paper = {refs: NO_WIND["pid", "base"][refs][0] for refs in ("easy", "medium", "hard")}
     print("| PID reads | gravity | " + " | ".join(paper) + " |\n|---|---|---|---|---|")
-    print(f"| the paper | | " + " | ".join(f"{v:.4f}" for v in paper.values()) + " |")
+    print("| the paper | | " + " | ".join(f"{v:.4f}" for v in paper.values()) + " |")
     for gravity in (None, 9.7784):
         params = make_params("nominal", "off")
         if gravity is not None:

@@ -231,7 +231,7 @@ def dry_run(args, runs, overrides: dict) -> None:
     """A line per run: its config id, evaluations, memory and the stale records of it that
     ``--out`` holds."""
     from experiments.controllers import run_setup
-    from experiments.runner import load_records, stale_records, stale_text
+    from experiments.runner import load_records, run_fields, stale_records, stale_text
     footprints = safety.run_footprints(runs, args.preset, args.seeds, overrides)
     records = load_records(os.path.join(args.out or f"results/{args.sweep}", "summary.json"))
     for r in runs:
@@ -239,10 +239,7 @@ def dry_run(args, runs, overrides: dict) -> None:
         changed = "".join(f", {key}={value!r}" for key, value in changes.items())
         _, n_seeds, setup = run_setup(r, args.preset, args.seeds, overrides)
         config_id = setup.fingerprint()
-        stale = stale_records(records, {
-            "controller": r.controller, "variant": r.variant, "train_scenario": r.train_scenario,
-            "preset": args.preset, "n_seeds_requested": n_seeds,
-            "overrides": changes or None, "config_id": config_id})
+        stale = stale_records(records, run_fields(r, args.preset, n_seeds, config_id, changes))
         print(f"{r.controller}/{r.variant} trained on {r.train_scenario}{changed} "
               f"[config {config_id}]: "
               + ", ".join(f"{e.scenario}/{e.level}/{e.refs}" for e in r.evaluations)

@@ -45,6 +45,13 @@ def record_key(record: dict) -> tuple:
 RUN_KEY = ("controller", "variant", "train_scenario", "preset", "n_seeds_requested", "overrides")
 
 
+def run_fields(run, preset: str, n_seeds: int, config_id: str, changes: dict) -> dict:
+    """What every record of a run carries about the run (its `RUN_KEY` and config id)."""
+    return {"controller": run.controller, "variant": run.variant,
+            "train_scenario": run.train_scenario, "preset": preset, "config_id": config_id,
+            "n_seeds_requested": n_seeds, **({"overrides": changes} if changes else {})}
+
+
 def stale_records(records: list, base: dict) -> list:
     """The records of ``base``'s run (the same `RUN_KEY`) made under another config id: what a
     change of its preset or code left in the folder."""
@@ -320,10 +327,7 @@ def run_sweep(sweep: str, out_dir: str, preset: str = "quick", seeds: int | None
         controller, n_seeds, setup = run_setup(run, preset, seeds, overrides)
         changes = (overrides or {}).get(run.controller, {})
         config_id = setup.fingerprint()
-        base = {"controller": run.controller, "variant": run.variant,
-                "train_scenario": run.train_scenario, "preset": preset,
-                "config_id": config_id, "n_seeds_requested": n_seeds,
-                **({"overrides": changes} if changes else {})}
+        base = run_fields(run, preset, n_seeds, config_id, changes)
         stale = stale_records(records, base)
         if stale and replace_stale and writer:
             records = drop_stale(out_dir, records, run, base)
