@@ -58,8 +58,17 @@ GUSTS = {
 PID_FLUCT_EASY = {"gusts": (0.00040, 0.00102, 0.00175, 0.00265),
                   "turbulence": (0.00051, 0.00170, 0.00225, 0.00380)}
 WIND_VARIANT = {"pid": "base", "ppo": "caps", "sac": "caps", "tdmpc2": "avp"}
-# Controllers of ours that the paper did not run (docs/differentiable.md); tables label them.
-BEYOND_THE_PAPER = ("lqr", "mppi-oracle", "apg")
+
+
+def beyond_the_paper(controller: str) -> bool:
+    """Whether the paper did not fly ``controller`` (the registry's ``in_paper`` flag: the LQR,
+    the oracle MPPI and APG of docs/differentiable.md, or a plugin's); tables label them. A
+    name the registry does not know is not the paper's either."""
+    from x8jax.agents import registry  # JAX only once a record is read
+    try:
+        return not registry.get(controller).in_paper
+    except ValueError:
+        return True
 
 
 def ours_variant(controller: str, variant: str) -> bool:
@@ -92,7 +101,7 @@ def paper_trained_on(record: dict) -> bool:
 
 def controller_label(controller: str) -> str:
     """The controller's name in a table, marked where the paper has no such controller."""
-    return f"{controller} (beyond the paper)" if controller in BEYOND_THE_PAPER else controller
+    return f"{controller} (beyond the paper)" if beyond_the_paper(controller) else controller
 
 
 def paper_value(controller: str, variant: str, scenario: str, level: str, refs: str) -> dict:

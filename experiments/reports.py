@@ -9,7 +9,7 @@ from __future__ import annotations
 import csv
 import os
 
-from experiments.paper_values import BEYOND_THE_PAPER
+from experiments.paper_values import beyond_the_paper
 from experiments.stats import BASELINE, across_seeds_section, with_intervals
 from experiments.tables import (no_wind_tables, overrides_note, records_table,
                                 robustness_tables, wind_table)
@@ -31,7 +31,7 @@ def beyond_paper_section(records: list) -> str:
     """Ours beyond the paper, under one heading: the paper's layouts again for the controllers
     the paper did not fly, each beside the PID flown on the same settings, then the robustness
     sweep's runs (memory variants, airframe randomisation); empty where the records have none."""
-    ours = [r for r in records if r["controller"] in BEYOND_THE_PAPER]
+    ours = [r for r in records if beyond_the_paper(r["controller"])]
     rows = ours + [r for r in records if r["controller"] == BASELINE] if ours else []
     tables = [no_wind_tables(rows, "No wind, ours beyond the paper (values x 1e-2)"),
               wind_table(rows, "turbulence", "Turbulence, ours beyond the paper: avg RMSE, "
@@ -55,7 +55,7 @@ def beyond_paper_section(records: list) -> str:
 def result_sections(records: list) -> list:
     """The paper-layout tables of the paper's controllers, the same layouts for those beyond
     the paper with the robustness sweep's runs, then every record."""
-    paper = [r for r in records if r["controller"] not in BEYOND_THE_PAPER]
+    paper = [r for r in records if not beyond_the_paper(r["controller"])]
     sections = [overrides_note(records), no_wind_tables(paper),
                 wind_table(paper, "turbulence"), wind_table(paper, "gusts"),
                 beyond_paper_section(records),

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.stats
 
-from experiments.paper_values import BEYOND_THE_PAPER, paper_trained_on
+from experiments.paper_values import beyond_the_paper, paper_trained_on
 
 
 def bootstrap_interval(values, n_resamples: int = 10000, seed: int = 0):
@@ -55,7 +55,7 @@ def ours_runs(records: list) -> dict:
     sweep's)."""
     ours = {}
     for r in records:
-        if r["controller"] in BEYOND_THE_PAPER or not paper_trained_on(r):
+        if beyond_the_paper(r["controller"]) or not paper_trained_on(r):
             ours.setdefault(r["scenario"], set()).add(run_name(r))
     return ours
 

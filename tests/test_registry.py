@@ -124,6 +124,14 @@ def test_registry_describes_the_built_in_controllers():
     assert registry.get("sac").train_params("base", base) is base
 
 
+def test_tables_label_beyond_the_paper_what_the_registry_says_the_paper_did_not_fly(toy):
+    from experiments.paper_values import beyond_the_paper, controller_label
+    assert [beyond_the_paper(n) for n in registry.paper_names()] == [False] * 4
+    assert all(beyond_the_paper(n) for n in ("lqr", "mppi-oracle", "apg", toy.name, "nobody"))
+    assert controller_label(toy.name) == f"{toy.name} (beyond the paper)"
+    assert controller_label("ppo") == "ppo"
+
+
 def test_a_variant_setting_for_one_preset_applies_under_that_preset_only():
     variant = registry.Variant(settings={"caps_lambda": 0.05}, preset_settings={"fast": {
         "n_step": 5, "caps_lambda": 0.1}})
