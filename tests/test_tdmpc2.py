@@ -153,6 +153,36 @@ def fixed_model(best_action):
         value=lambda p, z, a, key: jnp.zeros(z.shape[:-1], z.dtype))
 
 
+def test_the_pre_tanh_penalty_pulls_a_saturated_prior_back_and_is_off_by_default():
+    """``prior_mean_coef`` adds that weight times the rho-weighted mean square of the prior's
+    pre-tanh mean (reported as ``prior_pre_tanh`` either way); on a prior saturated at mean 3,
+    where tanh passes back almost none of Q's gradient, it is what moves the mean down."""
+    params = wm.init_params(TINY, jax.random.PRNGKey(3), OBS_SIZE, ACTION_SIZE)
+    params["policy"]["out"] = {**params["policy"]["out"], "b": jnp.array([3.0, 3.0, 0.0, 0.0])}
+    latents = wm.encode(TINY, params, jax.random.normal(jax.random.PRNGKey(6),
+                                                         (TINY.horizon + 1, 8, OBS_SIZE)))
+    mask = jnp.ones((TINY.horizon, 8))
+
+    def loss(policy, config):
+        return losses.policy_loss(policy, params["q"], latents, mask, jnp.asarray(1.0), config,
+                                  jax.random.PRNGKey(7))
+
+    penalised = TINY.replace(prior_mean_coef=0.1)
+    (plain, (_, terms)), plain_grad = jax.value_and_grad(loss, has_aux=True)(params["policy"], TINY)
+    (pulled, _), pulled_grad = jax.value_and_grad(loss, has_aux=True)(params["policy"], penalised)
+    rho = TINY.rho ** jnp.arange(TINY.horizon + 1)
+    mean = jnp.split(wm.apply_mlp(params["policy"], latents), 2, axis=-1)[0]
+    expected = jnp.mean(rho * jnp.square(mean).mean(axis=(-2, -1)))
+    np.testing.assert_allclose(terms["prior_pre_tanh"], expected, rtol=1e-5)
+    assert float(terms["prior_pre_tanh"]) > 0.9 * 9.0 * float(rho.mean())  # mean ~3: saturated
+    np.testing.assert_allclose(pulled - plain, 0.1 * expected, rtol=1e-4)
+    # Gradient descent lowers the mean's bias with the penalty, and far more than without it.
+    plain_step, pulled_step = (g["out"]["b"][:2] for g in (plain_grad, pulled_grad))
+    assert bool(jnp.all(pulled_step > 0))
+    assert bool(jnp.all(pulled_step > 10 * jnp.abs(plain_step)))
+    assert "prior_mean_coef" not in TINY.to_dict()  # off: no config id changes
+
+
 def test_planner_finds_the_maximiser_of_a_known_reward():
     config = TINY.replace(num_samples=256, num_elites=32, num_pi_trajs=8, iterations=6)
     best = jnp.array([0.35, -0.6])

@@ -114,6 +114,10 @@ class TDMPC2Config(PresetConfig):
     # The fraction of training episodes whose target lies at the edge of the range, in the
     # paper's hard class (`AttitudeEnv.draw_target`); the rest are the paper's U(range).
     edge_targets: float = added_later(0.0)
+    # > 0: the weight of an L2 penalty on the policy prior's pre-tanh mean, which keeps tanh
+    # out of saturation. A prior that collects its own data can lock into a saturated
+    # bang-bang cycle, where tanh passes back almost none of Q's gradient (docs/tdmpc2.md).
+    prior_mean_coef: float = added_later(0.0)
 
     PRESETS = {
         # The paper's Table 5 with the 5M model, as its code ran it: the defaults above

@@ -125,6 +125,9 @@ def policy_loss(policy_params, q_params, latents, mask, scale, config: TDMPC2Con
     smoothness = jnp.mean(mask * change)  # pairs across an episode boundary count as 0
     if config.caps_coef > 0:
         loss = loss + config.caps_coef * smoothness
+    pre_tanh = jnp.mean(rho * jnp.square(prior.mean).mean(axis=(-2, -1)))
+    if config.prior_mean_coef > 0:
+        loss = loss + config.prior_mean_coef * pre_tanh
     terms = {"pi_loss": loss, "entropy": -prior.log_prob.mean(), "q_scale": new_scale,
-             "prior_smoothness": smoothness}
+             "prior_smoothness": smoothness, "prior_pre_tanh": pre_tanh}
     return loss, (new_scale, terms)

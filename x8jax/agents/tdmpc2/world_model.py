@@ -162,6 +162,7 @@ def reward_logits(params, z, action):
 class PriorSample(NamedTuple):
     action: jnp.ndarray  # tanh of a reparameterised Gaussian sample
     mean_action: jnp.ndarray  # tanh of the mean: the deterministic action
+    mean: jnp.ndarray  # the Gaussian's mean before tanh
     log_prob: jnp.ndarray  # of the squashed sample, tanh correction included
     scaled_log_prob: jnp.ndarray  # the policy loss's entropy term (see `policy_prior`)
 
@@ -183,7 +184,7 @@ def policy_prior(config: TDMPC2Config, policy_params, z, key) -> PriorSample:
     action_dim = mean.shape[-1]
     # log(1 - tanh(u)^2), written to stay finite where tanh saturates.
     log_det = jnp.sum(2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u)), axis=-1)
-    return PriorSample(jnp.tanh(u), jnp.tanh(mean),
+    return PriorSample(jnp.tanh(u), jnp.tanh(mean), mean,
                        residual - action_dim * half_log_2pi - log_det,
                        action_dim * (residual - half_log_2pi) - log_det)
 
