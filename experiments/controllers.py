@@ -137,7 +137,8 @@ def train_agent(controller, setup: Setup, variant: str, run_dir: str, progress,
     metrics.
 
     Returns the parameter batch (leading seed axis), extras for the records (budget, time,
-    throughput, devices, the algorithm's own `evaluation_extras`) and the learning curves.
+    throughput, devices, the algorithm's own `evaluation_extras`) and the learning curves:
+    every training metric per seed and iteration.
     The seeds are split over the local devices (`x8jax.agents.sharding`); in a
     `jax.distributed` group each process trains its block of them, saving its own progress,
     and every process receives all of them at the end."""
@@ -176,9 +177,10 @@ def train_agent(controller, setup: Setup, variant: str, run_dir: str, progress,
     if controller.evaluation_extras is not None:
         extras.update(controller.evaluation_extras(setup.config, result["policy_params"]))
     steps = np.array([trainer.env_steps_after(i) for i in range(1, trainer.num_iterations + 1)])
-    curves = {"steps": steps, "episode_return": np.asarray(metrics["episode_return"])}
-    if "eval_rmse" in metrics:
-        curves["eval_rmse"] = np.asarray(metrics["eval_rmse"])
+    # Every metric per seed and iteration (NaN where a phase has none): the figures draw the
+    # return and the periodic RMSE; the rest (losses, TD-MPC2's prior saturation) are kept
+    # for diagnosis after the run.
+    curves = {"steps": steps, **{name: np.asarray(values) for name, values in metrics.items()}}
     progress(f"{label}: trained in {timing['train_seconds']:.0f} s "
              f"({timing['env_steps_per_s']:,.0f} env-steps/s)")
     return result["policy_params"], extras, curves

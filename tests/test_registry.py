@@ -63,6 +63,9 @@ def test_an_algorithm_from_a_file_runs_through_the_sweep_cli(toy, tmp_path, caps
     assert saved.policy is toy_agent.TOY_POLICY
     assert saved.config == toy_agent.ToyConfig.preset("tiny")
     assert saved.params["action"].shape == (1, 2)  # one seed
+    curves = np.load(os.path.join(os.path.dirname(base["policy_path"]), "curves.npz"))
+    assert {"steps", "episode_return", "mean_error"} <= set(curves.files)  # every metric kept
+    assert curves["mean_error"].shape == (1, curves["steps"].size)
     assert main(args) == 0  # a rerun skips everything (the file is not run again)
     assert capsys.readouterr().out.count("all 3 done, skipped") == 2
 
