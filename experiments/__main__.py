@@ -140,6 +140,10 @@ def main(argv=None) -> int:
     aim.add_argument("--target", nargs=2, type=float, metavar=("PHI", "THETA"),
                      help="one target, degrees")
     fly.add_argument("--out", default="results/fly", help="output directory")
+    fly.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="settings",
+                     help="fly a saved policy with a field of its config changed (repeatable), "
+                          "e.g. TD-MPC2's evaluation planner: --set eval_max_std=0.2, "
+                          "--set eval_action=prior; the trained parameters stay as they are")
     fly.add_argument("--video", default=None, metavar="PATH",
                      help="also write the flight as an animation: PATH ending in .gif (Pillow) "
                           "or .mp4 (pip install \"x8jax[video]\")")
@@ -193,7 +197,7 @@ def main(argv=None) -> int:
             from experiments.fly import fly as fly_policy
             fly_policy(args.policy, args.scenario, args.level, args.refs, args.target, args.out,
                        video=args.video, fps=args.fps, flightgear=args.flightgear,
-                       speed=args.speed)
+                       speed=args.speed, settings=args.settings)
             return 0
         if args.command == "paper-agents":
             from experiments.paper_agents import DEFAULT_OUT, run_paper_agents

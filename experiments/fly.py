@@ -10,6 +10,8 @@ metrics, and writes into ``--out`` the trajectory of the first seed on the first
 ``video`` (``--video PATH``, .gif or .mp4) writes that flight as an animation (`x8jax.visual.render`,
 ``fps`` frames per second of flight); ``flightgear`` (``--flightgear HOST:PORT``) streams it
 to FlightGear as native-FDM packets (`x8jax.visual.flightgear`), ``speed`` times real time.
+``--set KEY=VALUE`` flies a saved policy with fields of its config changed, so one trained
+TD-MPC2 model can be flown with other evaluation planners (``eval_max_std``, ``eval_action``).
 """
 
 from __future__ import annotations
@@ -23,31 +25,55 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments import figures
+from experiments.cli_args import config_fields, typed_value
 from x8jax import make_params, targets_rad
+from x8jax.agents import registry
 from x8jax.task.evaluate import make_evaluate, seed_statistics
 from x8jax.visual.flight import record_flight
 
 CSV_COLUMNS = ("time_s", "phi", "theta", "phi_ref", "theta_ref", "aileron", "elevator")
 
 
-def load_any_policy(path) -> tuple:
-    """``(policy, params batch, what it is)`` for a saved policy directory or a paper ``.pt``."""
+def load_any_policy(path, settings=()) -> tuple:
+    """``(policy, params batch, what it is)`` for a saved policy directory or a paper ``.pt``;
+    ``settings`` (``--set KEY=VALUE`` items) change fields of a saved policy's config."""
     path = Path(path)
     if path.suffix == ".pt" and path.is_file():
+        if settings:
+            raise ValueError(f"--set {settings[0]!r}: a paper checkpoint has no config to change")
         from x8jax.interop.paper_checkpoints import load_paper_checkpoint
         policy, params, algo = load_paper_checkpoint(path)
         return policy, params, f"the paper's {algo} checkpoint {path}"
     if (path / "policy.json").is_file():
         from x8jax.agents import checkpoint
         saved = checkpoint.load_policy(str(path))
-        return saved.policy, saved.params, f"saved policy {path}"
+        if not settings:
+            return saved.policy, saved.params, f"saved policy {path}"
+        config = saved.config.replace(**config_changes(saved.config, settings))
+        entry = next(e for e in map(registry.get, registry.names())
+                     if getattr(e, "config_type", None) is type(config))
+        return (entry.policy(config), saved.params,
+                f"saved policy {path} with {', '.join(settings)}")
     raise ValueError(f"--policy {path}: neither a saved policy directory (with policy.json) nor "
                      f"a .pt checkpoint of the paper")
 
 
+def config_changes(config, settings) -> dict:
+    """``--set KEY=VALUE`` items as fields of ``config``, each read as the field's type."""
+    known, changes = config_fields(config), {}
+    for item in settings:
+        field, sep, text = item.partition("=")
+        if not sep or field not in known:
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE with KEY one of "
+                             f"{', '.join(sorted(known))}")
+        changes[field] = typed_value(item, known[field], text)
+    return changes
+
+
 def fly(policy_path, scenario: str = "nominal", level: str = "off", refs: str | None = "easy",
         target_deg=None, out_dir: str = "results/fly", key: int = 0, video: str | None = None,
-        fps: float = 25.0, flightgear: str | None = None, speed: float = 1.0) -> dict:
+        fps: float = 25.0, flightgear: str | None = None, speed: float = 1.0,
+        settings=()) -> dict:
     """Fly, print and write as the module docstring says; returns the metrics."""
     from x8jax.visual import flightgear as fg
     from x8jax.visual import render
@@ -55,7 +81,7 @@ def fly(policy_path, scenario: str = "nominal", level: str = "off", refs: str | 
         render.check_video_path(video)  # before any flying
     if flightgear is not None:
         fg.parse_address(flightgear)
-    policy, params, what = load_any_policy(policy_path)
+    policy, params, what = load_any_policy(policy_path, settings)
     env_params = make_params(scenario, level)
     targets = (np.deg2rad(np.asarray([target_deg], float)) if target_deg is not None
                else targets_rad(refs))
@@ -80,7 +106,8 @@ def fly(policy_path, scenario: str = "nominal", level: str = "off", refs: str | 
     title = f"{Path(policy_path).name}: {setting}, first target, first seed"
     figures.trajectory(time_s, attitude, target, surfaces, base + ".png", title=title)
     with open(os.path.join(out_dir, "metrics.json"), "w") as f:
-        json.dump({"policy": str(policy_path), "scenario": scenario, "level": level,
+        json.dump({"policy": str(policy_path), "settings": list(settings),
+                   "scenario": scenario, "level": level,
                    "refs": None if target_deg is not None else refs,
                    "target_deg": None if target_deg is None else list(target_deg), **metrics},
                   f, indent=1)

@@ -48,3 +48,31 @@ def test_bad_fly_options_and_version_are_clear(tmp_path, capsys):
     with pytest.raises(SystemExit) as done:
         main(["--version"])
     assert done.value.code == 0 and capsys.readouterr().out.startswith("x8jax ")
+
+
+def test_fly_a_saved_tdmpc2_model_with_another_evaluation_setting(tmp_path, capsys):
+    """``--set eval_action=prior`` flies the saved model's policy prior alone: the metrics of
+    `tdmpc2.prior_policy` on the same parameters; an unknown field names the fields there are."""
+    import jax
+    import jax.numpy as jnp
+    from x8jax import make_params
+    from x8jax.agents import tdmpc2
+    from x8jax.task.evaluate import make_evaluate, seed_statistics
+    from x8jax.task.env import ACTION_SIZE, OBS_SIZE
+    config = tdmpc2.TDMPC2Config.preset("tiny")
+    params = jax.tree.map(lambda x: x[None], tdmpc2.init_params(
+        config, jax.random.PRNGKey(0), OBS_SIZE, ACTION_SIZE))
+    saved = checkpoint.save_policy(str(tmp_path / "saved"), "tdmpc2", config, params)
+    assert main(["fly", "--policy", saved, "--target", "20", "-10", "--set", "eval_action=prior",
+                 "--out", str(tmp_path / "prior")]) == 0
+    assert "with eval_action=prior" in capsys.readouterr().out
+    flown = json.loads((tmp_path / "prior" / "metrics.json").read_text())
+    target = jnp.deg2rad(jnp.array([[20.0, -10.0]]))
+    direct = seed_statistics(jax.device_get(make_evaluate(tdmpc2.prior_policy(config))(
+        params, make_params("nominal"), target, jax.random.PRNGKey(0))))
+    assert flown["settings"] == ["eval_action=prior"]
+    assert flown["rmse"] == pytest.approx(direct["rmse"], rel=1e-6)
+    assert main(["fly", "--policy", saved, "--set", "eval_std=0.1",
+                 "--out", str(tmp_path / "bad")]) == 2
+    error = capsys.readouterr().err
+    assert "--set 'eval_std=0.1'" in error and "eval_max_std" in error
