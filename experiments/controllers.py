@@ -104,7 +104,8 @@ def obtain(controller, setup: Setup, variant: str, run_dir: str, progress,
     if os.path.exists(os.path.join(policy_dir, "policy.json")):
         saved = checkpoint.load_policy(policy_dir)
         progress(f"  {controller.name}/{variant}: trained policy loaded from {policy_dir}")
-        return policy, saved.params, saved.metadata
+        # Where it lies now: a run directory copied from another folder keeps its metadata.
+        return policy, saved.params, {**saved.metadata, "policy_path": policy_dir}
     os.makedirs(run_dir, exist_ok=True)
     writer = sharding.is_writer()
     if writer:

@@ -8,6 +8,7 @@ import csv
 import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -68,6 +69,13 @@ def test_an_algorithm_from_a_file_runs_through_the_sweep_cli(toy, tmp_path, caps
     assert curves["mean_error"].shape == (1, curves["steps"].size)
     assert main(args) == 0  # a rerun skips everything (the file is not run again)
     assert capsys.readouterr().out.count("all 3 done, skipped") == 2
+    # Its runs copied into another folder are flown from there, and recorded where they lie.
+    moved = tmp_path / "moved"
+    shutil.copytree(out / "runs", moved / "runs")
+    assert main(args[:-1] + [str(moved)]) == 0
+    assert capsys.readouterr().out.count("trained policy loaded") == 2
+    paths = {r["policy_path"] for r in json.loads((moved / "summary.json").read_text())}
+    assert len(paths) == 2 and all(p.startswith(str(moved / "runs")) for p in paths)
 
 
 def test_a_new_algorithm_resumes_with_the_same_bits(toy, tmp_path):
