@@ -27,7 +27,6 @@ import numpy as np
 from experiments import figures
 from experiments.cli_args import config_fields, typed_value
 from x8jax import make_params, targets_rad
-from x8jax.agents import registry
 from x8jax.task.evaluate import make_evaluate, seed_statistics
 from x8jax.visual.flight import record_flight
 
@@ -49,11 +48,8 @@ def load_any_policy(path, settings=()) -> tuple:
         saved = checkpoint.load_policy(str(path))
         if not settings:
             return saved.policy, saved.params, f"saved policy {path}"
-        config = saved.config.replace(**config_changes(saved.config, settings))
-        entry = next(e for e in map(registry.get, registry.names())
-                     if getattr(e, "config_type", None) is type(config))
-        return (entry.policy(config), saved.params,
-                f"saved policy {path} with {', '.join(settings)}")
+        saved = checkpoint.load_policy(str(path), config_changes(saved.config, settings))
+        return saved.policy, saved.params, f"saved policy {path} with {', '.join(settings)}"
     raise ValueError(f"--policy {path}: neither a saved policy directory (with policy.json) nor "
                      f"a .pt checkpoint of the paper")
 

@@ -82,8 +82,9 @@ def as_tuples(tree):
     return tree
 
 
-def load_policy(path: str) -> SavedPolicy:
-    """Read a directory written by `save_policy`."""
+def load_policy(path: str, changes: dict | None = None) -> SavedPolicy:
+    """Read a directory written by `save_policy`; ``changes`` replace fields of its config
+    (the policy is built from the changed config; the parameters stay as saved)."""
     header_path = os.path.join(path, "policy.json")
     if not os.path.exists(header_path):
         raise ValueError(f"{path!r} holds no saved policy (no policy.json)")
@@ -99,6 +100,8 @@ def load_policy(path: str) -> SavedPolicy:
         raise ValueError(f"{header_path} is not an {FORMAT} v{VERSION} file")
     algorithm = registry.get(header["algorithm"])
     config = config_from_dict(algorithm.config_type, header["config"])
+    if changes:
+        config = config.replace(**changes)
     params_path = os.path.join(path, "params.msgpack")
     try:
         with open(params_path, "rb") as f:
